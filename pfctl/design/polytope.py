@@ -1,0 +1,99 @@
+"""Vertex matrices, scaling, gain interpolation and certificate rechecks (numpy only).
+
+The velocity error ``z`` is scaled as ``nu = S nu_s`` with ``S = diag(1, 1, 1/l)``
+(``l`` the vessel's reference length), and the input as ``u = N u_n`` with ``N`` the
+force capacity: the SI matrices span nine decades, the scaled ones two. A certificate is
+always rechecked in SI (docs/theory.md sec. 5).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..vessel import Vessel
+
+
+@dataclass(frozen=True)
+class Polytope:
+    """The uncertain velocity dynamics at the corners of the parameter box.
+
+    ``theta`` rows are ``[p, q_1, ...]``; ``A[j]`` the corner matrices; ``p_index[j]`` is
+    0 at ``p_min`` and 1 at ``p_max`` (the gain W depends on the measured p only).
+    """
+
+    theta: np.ndarray
+    D: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    p_min: float
+    p_max: float
+    p_index: np.ndarray
+    S: np.ndarray
+    N: np.ndarray
+
+    def scaled(self):
+        """``(A_s, B_s)`` with ``A_s = S^-1 A S``, ``B_s = S^-1 B N``."""
+        Si = np.linalg.inv(self.S)
+        return Si @ self.A @ self.S, Si @ self.B @ self.N
+
+
+def polytope(vessel: Vessel, p_min: float, p_max: float) -> Polytope:
+    theta = vessel.vertices(p_min, p_max)
+    qs = [theta[:, 1 + k] for k in range(len(vessel.Dq))]
+    D = vessel.D(theta[:, 0], qs if qs else None)
+    A = -vessel.Minv @ D
+    S = np.diag([1.0, 1.0, 1.0 / vessel.length])
+    N = np.diag(np.abs(np.linalg.inv(vessel.B_u)) @ vessel.tau_max)
+    p_index = (theta[:, 0] >= p_max).astype(int)
+    return Polytope(theta, D, A, vessel.B, p_min, p_max, p_index, S, N)
+
+
+def interpolate_W(W_ends: np.ndarray, p, p_min: float, p_max: float) -> np.ndarray:
+    """``W(p) = (p_max - p)/(p_max - p_min) W_1 + (p - p_min)/(p_max - p_min) W_2``.
+
+    ``p`` is clipped to ``[p_min, p_max]`` (the paper's scheduling, sec. 3.3).
+    ``W_ends`` has shape (2, 3, 3); ``p`` scalar or array -> (..., 3, 3).
+    """
+    lam = (np.clip(np.asarray(p, float), p_min, p_max) - p_min) / (p_max - p_min)
+    lam = lam[..., None, None]
+    return (1.0 - lam) * W_ends[0] + lam * W_ends[1]
+
+
+def sym(X):
+    return 0.5 * (X + np.swapaxes(X, -1, -2))
+
+
+def decay_certified(F: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Largest ``alpha`` with ``F^T P + P F <= -2 alpha P``, for each F in a stack [1/s].
+
+    ``-lambda_max(P^-1/2 (F^T P + P F) P^-1/2) / 2``; invariant under state scaling.
+    """
+    w, U = np.linalg.eigh(sym(P))
+    if w.min() <= 0:
+        return np.full(F.shape[:-2], -np.inf)
+    Ph = U @ np.diag(w**-0.5) @ U.T
+    Q = Ph @ (np.swapaxes(F, -1, -2) @ P + P @ F) @ Ph
+    return -0.5 * np.linalg.eigvalsh(sym(Q))[..., -1]
+
+
+def c3_margin(Kz, P, F, b1, b2, b3, mu) -> np.ndarray:
+    """Smallest eigenvalue of the C.3 matrix for each F in a stack, scale-normalized.
+
+    ``[[b1 Kz - b3^2 I, c mu P F], [c mu F^T P, I]]``, ``c = sqrt(1 + b2^2)``. The
+    congruence ``diag(I/sqrt(s), I)``, ``s = max(1, |b1 Kz - b3^2 I|)``, keeps the sign of
+    every eigenvalue and brings the blocks to one scale. Positive: C.3 holds for that F.
+    """
+    F = np.asarray(F, float).reshape(-1, 3, 3)
+    c = np.sqrt(1.0 + b2**2)
+    top = b1 * np.asarray(Kz, float) - b3**2 * np.eye(3)
+    s = max(float(np.abs(top).max()), 1.0)
+    n = F.shape[0]
+    Mbig = np.zeros((n, 6, 6))
+    Mbig[:, :3, :3] = top / s
+    off = c * mu * (P @ F) / np.sqrt(s)
+    Mbig[:, :3, 3:] = off
+    Mbig[:, 3:, :3] = np.swapaxes(off, -1, -2)
+    Mbig[:, 3:, 3:] = np.eye(3)
+    return np.linalg.eigvalsh(sym(Mbig))[:, 0]

@@ -1,0 +1,167 @@
+"""The design stage: C.2 gains, C.1 constants, C.3 ``Kz``, rechecked in SI.
+
+``synthesize(spec) -> Design``. No file I/O; the workflow writes the result.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import paths, vessel as vessel_mod
+from ..errors import InfeasibleError
+from ..guidance import KinematicLaw, c1_constants
+from ..spec import Spec
+from . import lmi
+from .polytope import c3_margin, decay_certified, polytope, sym
+
+RECHECK_TOL = 1e-6
+"""Allowed shortfall of a rechecked decay rate against the one asked for [1/s]."""
+
+
+@dataclass(frozen=True)
+class Design:
+    """A certified design, in SI. Per-corner arrays have a leading corner axis."""
+
+    M: np.ndarray
+    B_u: np.ndarray
+    B: np.ndarray
+    vertices: np.ndarray
+    """Corner parameters, rows ``[p, q...]`` [m/s, ...]."""
+    D: np.ndarray
+    A: np.ndarray
+    W: np.ndarray
+    K: np.ndarray
+    P: np.ndarray
+    Kz: np.ndarray
+    """Solution of C.3 (min trace)."""
+    Kz_law: np.ndarray
+    """The Kz the control law uses (``design.kz``)."""
+    attrs: dict = field(default_factory=dict)
+    """alpha, b1, b2, b3, mu, region, objective, solver, status, margins, timings."""
+
+    @property
+    def p_range(self) -> tuple[float, float]:
+        return float(self.vertices[:, 0].min()), float(self.vertices[:, 0].max())
+
+    def W_ends(self) -> np.ndarray:
+        """``W`` at ``p_min`` and ``p_max`` (2, 3, 3), from the corners."""
+        p = self.vertices[:, 0]
+        return np.stack([self.W[np.argmin(p)], self.W[np.argmax(p)]])
+
+
+def _recheck_c2(poly, W_ends_s, Y_s, alpha, bound, box_s):
+    """Recheck C.2 and the input bound in SI without the solver. Returns margins."""
+    S, N = poly.S, poly.N
+    Y = S @ Y_s @ S
+    if np.linalg.eigvalsh(sym(Y)).min() <= 0:
+        raise InfeasibleError("design certificate failed: Y is not positive definite")
+    P = np.linalg.inv(sym(Y))
+    P = sym(P)
+    W_ends = N @ W_ends_s @ S
+    W = W_ends[poly.p_index]
+    K = W @ P
+    F = poly.A + poly.B @ K
+    a_cert = decay_certified(F, P)
+    worst = int(np.argmin(a_cert))
+    if a_cert[worst] < alpha - RECHECK_TOL or a_cert[worst] <= 0:
+        raise InfeasibleError(
+            f"design certificate failed in SI at vertex {worst} "
+            f"(theta={poly.theta[worst].tolist()}): decay {a_cert[worst]:.3e} 1/s < "
+            f"required {alpha:.3e} 1/s")
+    Yi = np.linalg.inv(Y_s)
+    box_ok = max(float(c @ Yi @ c) for c in box_s)
+    gain = max(float(np.linalg.eigvalsh(sym(Ws @ Yi @ Ws.T))[-1]) for Ws in W_ends_s)
+    return dict(P=P, W=W, K=K, F=F, decay_per_vertex=a_cert,
+                c2_margin=float(a_cert.min() - alpha),
+                box_in_ellipsoid=box_ok, input_gain=float(np.sqrt(gain)))
+
+
+def synthesize(spec: Spec) -> Design:
+    """Solve C.2 (objective per spec), compute C.1's constants and solve C.3."""
+    d = spec.design
+    ves = vessel_mod.from_spec(spec.vessel)
+    path = paths.from_spec(spec.path)
+    law = KinematicLaw.from_spec(spec.guidance)
+    poly = polytope(ves, d.parameter.min, d.parameter.max)
+    A_s, B_s = poly.scaled()
+    box_s = lmi.box_corners(d.input_bound.velocity_error) @ np.linalg.inv(poly.S).T
+    f = d.input_bound.fraction
+    solves = 0
+    seconds = 0.0
+
+    def attempt(alpha, bound):
+        nonlocal solves, seconds
+        res = lmi.solve_c2(A_s, B_s, poly.p_index, alpha, box_s, bound, d.margin)
+        solves += 1
+        seconds += res.seconds
+        if res.Y is None:
+            return res, None
+        try:
+            return res, _recheck_c2(poly, res.W, res.Y, alpha, res.bound, box_s)
+        except InfeasibleError:
+            return res, None
+
+    if d.objective == "max_decay":
+        res, chk = attempt(0.0, f)
+        if chk is None:
+            raise InfeasibleError(
+                f"C.2 infeasible at decay 0 with input bound {f} (solver: {res.status}); "
+                "widen design.input_bound.fraction or shrink velocity_error / parameter range")
+        lo, hi, best = 0.0, d.max_decay_upper, (res, chk)
+        r_hi, c_hi = attempt(hi, f)
+        if c_hi is not None:
+            lo, best = hi, (r_hi, c_hi)
+        while hi - lo > d.bisection_tol and lo < d.max_decay_upper:
+            mid = 0.5 * (lo + hi)
+            r, c = attempt(mid, f)
+            if c is not None:
+                lo, best = mid, (r, c)
+            else:
+                hi = mid
+        alpha = lo
+        res, chk = best
+    else:
+        alpha = d.decay_rate
+        res, chk = attempt(alpha, f if d.objective == "feasible" else None)
+        if chk is None:
+            raise InfeasibleError(
+                f"C.2 infeasible for decay rate {alpha} 1/s"
+                + (f" with input bound {f}" if d.objective == "feasible" else "")
+                + f" (solver: {res.status}); lower design.decay_rate or relax the bounds")
+
+    kc = c1_constants(law, path.max_curvature, d.R_y, d.R_s)
+    P, F = chk["P"], chk["F"]
+    kz = lmi.solve_c3(P @ F, kc.b1, kc.b2, kc.b3, d.mu, d.margin)
+    seconds += kz.seconds
+    if kz.Kz is None:
+        raise InfeasibleError(f"C.3 (Kz) failed (solver: {kz.status})")
+    c3 = c3_margin(kz.Kz, P, F, kc.b1, kc.b2, kc.b3, d.mu)
+    if c3.min() <= 0:
+        j = int(np.argmin(c3))
+        raise InfeasibleError(f"C.3 certificate failed in SI at vertex {j}: "
+                              f"smallest eigenvalue {c3[j]:.3e}")
+    if d.kz.mode == "c3":
+        Kz_law = d.kz.scale * kz.Kz
+    elif d.kz.mode == "zero":
+        Kz_law = np.zeros((3, 3))
+    else:
+        Kz_law = np.array(d.kz.value, float)
+    attrs = dict(
+        alpha=float(alpha), b1=kc.b1, b2=kc.b2, b3=kc.b3, mu=float(d.mu),
+        region=f"|y1| <= {kc.R_y:g} m, |s1| <= {kc.R_s:g} m, all headings",
+        R_y=kc.R_y, R_s=kc.R_s, ddelta_max=kc.ddelta_max,
+        kappa_max=path.max_curvature,
+        objective=d.objective, solver=f"picos+{lmi.SOLVER}", status=str(res.status),
+        kz_status=str(kz.status), kz_mode=d.kz.mode,
+        margin_c2=chk["c2_margin"], margin_c3=float(c3.min()),
+        decay_per_vertex=chk["decay_per_vertex"].tolist(),
+        input_bound=float(res.bound), input_gain=chk["input_gain"],
+        box_in_ellipsoid=chk["box_in_ellipsoid"],
+        solve_time=float(seconds), solves=solves,
+        velocity_error_box=list(d.input_bound.velocity_error),
+        scaling_S=np.diag(poly.S).tolist(), scaling_N=np.diag(poly.N).tolist(),
+    )
+    return Design(M=ves.M, B_u=ves.B_u, B=ves.B, vertices=poly.theta, D=poly.D, A=poly.A,
+                  W=chk["W"], K=chk["K"], P=P, Kz=kz.Kz, Kz_law=Kz_law, attrs=attrs)

@@ -1,0 +1,373 @@
+"""The study spec: typed, strict, frozen (pydantic v2).
+
+Every field has units in its description, a default where one makes sense, and bounds.
+Unknown keys are errors (``extra="forbid"``); strings are never coerced to numbers.
+Angles are radians here; the YAML edge (``pfctl.io.yamlspec``) converts ``*_deg`` keys.
+This module does no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal, Union
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+Matrix3 = tuple[
+    tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]
+]
+Vec2 = tuple[float, float]
+Vec3 = tuple[float, float, float]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, strict=True, allow_inf_nan=False,
+        use_attribute_docstrings=True,
+    )
+
+
+def _finite_matrix(value, name: str, shape=(3, 3)) -> np.ndarray:
+    a = np.asarray(value, dtype=float)
+    if a.shape != shape:
+        raise ValueError(f"{name} must be {shape[0]}x{shape[1]}, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite (no NaN or inf)")
+    return a
+
+
+# --------------------------------------------------------------------------- vessel
+class ThrusterTable(_Frozen):
+    """Thruster layout: ``tau = T f``, ``f_i = K_i |n_i| n_i`` [N], ``|n_i| <= n_max_i``."""
+
+    T: tuple[tuple[FiniteFloat, ...], tuple[FiniteFloat, ...], tuple[FiniteFloat, ...]]
+    """Configuration matrix, 3 x n: rows surge [-], sway [-], yaw arm [m]."""
+    K: tuple[PosFloat, ...]
+    """Thrust coefficients [N/rpm^2], one per thruster."""
+    n_max_rpm: tuple[PosFloat, ...]
+    """Shaft speed limits [rpm], one per thruster."""
+    time_constant: tuple[NonNegFloat, ...] | None = None
+    """First-order thrust time constants [s]; none or 0 means instantaneous."""
+
+    @model_validator(mode="after")
+    def _shapes(self):
+        n = len(self.T[0])
+        if any(len(row) != n for row in self.T):
+            raise ValueError("T rows must all have the same length")
+        if len(self.K) != n or len(self.n_max_rpm) != n:
+            raise ValueError(f"K and n_max_rpm must have one entry per thruster ({n})")
+        if self.time_constant is not None and len(self.time_constant) != n:
+            raise ValueError(f"time_constant must have one entry per thruster ({n})")
+        if np.linalg.matrix_rank(np.asarray(self.T, float)) < 3:
+            raise ValueError("T must have rank 3 (the vessel must be fully actuated)")
+        return self
+
+
+class UncertainParameter(_Frozen):
+    """An extra scalar ``q`` entering the damping affinely: ``D += q * D_coef``.
+
+    It is not measured: the controller uses ``nominal`` and the design covers
+    ``[min, max]`` with gains that do not depend on ``q``.
+    """
+
+    name: str
+    D_coef: Matrix3
+    """Coefficient matrix [SI damping units per unit of q]."""
+    min: FiniteFloat
+    max: FiniteFloat
+    nominal: FiniteFloat | None = None
+    """Value the controller assumes; default: the midpoint."""
+
+    @model_validator(mode="after")
+    def _range(self):
+        if not self.min < self.max:
+            raise ValueError(f"min must be < max, got min={self.min}, max={self.max}")
+        if self.nominal is not None and not self.min <= self.nominal <= self.max:
+            raise ValueError("nominal must lie in [min, max]")
+        return self
+
+
+class VesselSpec(_Frozen):
+    """The vessel: the built-in supply vessel or user SI matrices."""
+
+    model: Literal["supply", "custom"] = "supply"
+    """``supply``: Fossen's MSS supply vessel (L = 76.2 m); ``custom``: give M, D0, D1."""
+    x_g: FiniteFloat = 0.0
+    """Longitudinal position of the centre of gravity [m] (supply vessel only)."""
+    M: Matrix3 | None = None
+    """Inertia matrix incl. added mass [kg, kg m, kg m^2] (custom)."""
+    D0: Matrix3 | None = None
+    """Damping at zero surge speed [SI] (custom)."""
+    D1: Matrix3 | None = None
+    """Damping change per unit surge speed, ``D(p) = D0 + p D1`` [SI per m/s] (custom)."""
+    B_u: Matrix3 | None = None
+    """Input matrix, ``tau = B_u u``; default identity (design at the level of tau)."""
+    thrusters: ThrusterTable | None = None
+    """Thruster table; default for ``supply``: its six thrusters."""
+    tau_max: Vec3 | None = None
+    """Generalized force capacity [N, N, N m]; default from the thrusters."""
+    uncertainty: tuple[UncertainParameter, ...] = ()
+
+    @model_validator(mode="after")
+    def _physical(self):
+        if self.model == "custom":
+            missing = [k for k in ("M", "D0", "D1") if getattr(self, k) is None]
+            if missing:
+                raise ValueError(f"custom vessel needs {', '.join(missing)}")
+            if self.thrusters is None and self.tau_max is None:
+                raise ValueError("custom vessel needs thrusters or tau_max")
+        else:
+            given = [k for k in ("M", "D0", "D1") if getattr(self, k) is not None]
+            if given:
+                raise ValueError(
+                    f"{', '.join(given)} given for the built-in supply vessel; "
+                    "set model: custom to use your own matrices")
+        if self.M is not None:
+            M = _finite_matrix(self.M, "M")
+            if not np.allclose(M, M.T, rtol=1e-9, atol=1e-12 * np.abs(M).max()):
+                raise ValueError("M must be symmetric")
+            if np.linalg.eigvalsh(0.5 * (M + M.T)).min() <= 0:
+                raise ValueError("M must be positive definite")
+        if self.B_u is not None:
+            B = _finite_matrix(self.B_u, "B_u")
+            if np.linalg.matrix_rank(B) < 3:
+                raise ValueError("B_u must be invertible (rank 3)")
+        if self.tau_max is not None and min(self.tau_max) <= 0:
+            raise ValueError("tau_max entries must be > 0")
+        return self
+
+
+# --------------------------------------------------------------------------- path
+class StraightPath(_Frozen):
+    type: Literal["straight"]
+    start: Vec2 = (0.0, 0.0)
+    """Start point [m], NED (north, east)."""
+    heading: FiniteFloat = 0.0
+    """Course of the line [rad] (``heading_deg`` in YAML)."""
+    length: PosFloat = 5000.0
+    """Length [m]; the target stops at the end."""
+
+
+class CirclePath(_Frozen):
+    type: Literal["circle"]
+    center: Vec2 = (0.0, 0.0)
+    """Centre [m], NED."""
+    radius: PosFloat
+    """Radius [m]."""
+    direction: Literal["cw", "ccw"] = "cw"
+    """``cw``: clockwise seen from above (positive yaw rate in NED)."""
+
+
+class LawnmowerPath(_Frozen):
+    type: Literal["lawnmower"]
+    start: Vec2 = (0.0, 0.0)
+    heading: FiniteFloat = 0.0
+    """Course of the first track [rad]."""
+    track_length: PosFloat
+    """Length of each straight track [m]."""
+    spacing: PosFloat
+    """Distance between tracks [m]; turns are half circles of radius spacing/2."""
+    n_tracks: Annotated[int, Field(ge=1, le=1000)]
+    side: Literal["starboard", "port"] = "starboard"
+    """Side to which the survey steps."""
+
+
+class WaypointPath(_Frozen):
+    type: Literal["waypoints"]
+    points: tuple[Vec2, ...]
+    """Waypoints [m], NED; consecutive points distinct."""
+    turn_radius: PosFloat
+    """Radius of the circular fillet at each inner waypoint [m] (piecewise-constant
+    curvature: lines and arcs, tangent-continuous)."""
+
+    @field_validator("points")
+    @classmethod
+    def _enough(cls, v):
+        if len(v) < 2:
+            raise ValueError("need at least 2 waypoints")
+        return v
+
+
+PathSpec = Annotated[
+    Union[StraightPath, CirclePath, LawnmowerPath, WaypointPath], Field(discriminator="type")
+]
+
+
+# --------------------------------------------------------------------------- guidance
+class GuidanceSpec(_Frozen):
+    """Kinematic path-following law, paper Sec. 3.3 (corrected: docs/theory.md sec. 3)."""
+
+    K1: PosFloat
+    """Virtual-target gain [1/s]: ``s_dot = K1 s1 + ...``."""
+    K2: PosFloat
+    """Heading-error gain [1/s]."""
+    theta_a: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]
+    """Approach-angle amplitude [-], ``0 < theta_a <= 1`` (1: up to 90 deg)."""
+    eps: PosFloat
+    """Approach-angle length scale [m]."""
+    gamma: PosFloat = 1.0
+    """Heading weight in V [1/m^2]... V = s1^2/2 + y1^2/2 + (psi_F - delta)^2/(2 gamma);
+    gamma = 1 is the paper."""
+    u_d: PosFloat
+    """Desired surge speed [m/s] (the paper's u_0)."""
+    v_d: FiniteFloat = 0.0
+    """Desired sway speed [m/s]."""
+    approach_sign: Literal["corrected", "paper"] = "corrected"
+    """``corrected``: delta = -beta - asin(.); ``paper``: delta = +asin(.) - beta (drives
+    the vessel away; kept to demonstrate the slip)."""
+
+
+# --------------------------------------------------------------------------- design
+class ParameterRange(_Frozen):
+    min: PosFloat
+    """Smallest surge speed covered [m/s] (the paper assumes v_x0 > 0)."""
+    max: PosFloat
+    """Largest surge speed covered [m/s]."""
+
+    @model_validator(mode="after")
+    def _order(self):
+        if not self.min < self.max:
+            raise ValueError(f"min must be < max, got min={self.min}, max={self.max}")
+        return self
+
+
+class InputBound(_Frozen):
+    """Boyd et al. 1994, sec. 7.2.3: ``|u_n| <= fraction`` for velocity errors in a box."""
+
+    fraction: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = 0.5
+    """Bound on the normalized feedback force ``|N^-1 K z|_2`` [-] (N = capacity)."""
+    velocity_error: tuple[PosFloat, PosFloat, PosFloat] = (0.5, 0.2, 0.01)
+    """Half-widths of the velocity-error box the ellipsoid must contain [m/s, m/s, rad/s]."""
+
+
+class KzSpec(_Frozen):
+    mode: Literal["c3", "zero", "given"] = "c3"
+    """``c3``: the Schur-complement LMI C.3, min trace; ``zero``: Kz = 0 (enough for the
+    feedforward law); ``given``: the matrix below."""
+    value: Matrix3 | None = None
+    scale: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
+    """Factor applied to the C.3 solution when it is used in the law [-]."""
+
+    @model_validator(mode="after")
+    def _given(self):
+        if self.mode == "given" and self.value is None:
+            raise ValueError("mode 'given' needs value")
+        return self
+
+
+class DesignSpec(_Frozen):
+    parameter: ParameterRange
+    objective: Literal["feasible", "max_decay", "input_bound"] = "max_decay"
+    """``feasible``: decay >= decay_rate; ``max_decay``: largest decay rate under the
+    input bound (bisection); ``input_bound``: decay_rate with the smallest input bound."""
+    decay_rate: NonNegFloat = 0.005
+    """Required decay rate alpha [1/s] for ``feasible`` and ``input_bound``."""
+    max_decay_upper: PosFloat = 2.0
+    """Upper end of the bisection for ``max_decay`` [1/s]."""
+    bisection_tol: PosFloat = 1e-4
+    """Absolute tolerance of the bisection on alpha [1/s]."""
+    input_bound: InputBound = InputBound()
+    mu: PosFloat = 1.0
+    """Weight of the velocity error in V1 = V + mu z^T P z [s^2]; 1 is the paper."""
+    kz: KzSpec = KzSpec()
+    R_y: PosFloat = 1000.0
+    """Cross-track region of C.1 [m]: W <= -b1 |x|^2 holds for |y1| <= R_y."""
+    R_s: PosFloat = 100.0
+    """Along-track region [m] used for the bound on delta_dot in b3."""
+    margin: PosFloat = 1e-6
+    """Required strictness of each LMI after the SI recheck [-] (normalized eigenvalue)."""
+
+
+# --------------------------------------------------------------------------- simulation
+class InitialState(_Frozen):
+    x: FiniteFloat = 0.0
+    """North [m]."""
+    y: FiniteFloat = 0.0
+    """East [m]."""
+    psi: FiniteFloat = 0.0
+    """Heading [rad] (``psi_deg``)."""
+    u: FiniteFloat = 0.0
+    v: FiniteFloat = 0.0
+    r: FiniteFloat = 0.0
+
+
+class Current(_Frozen):
+    speed: NonNegFloat = 0.0
+    """[m/s]."""
+    direction: FiniteFloat = 0.0
+    """Direction the current flows towards [rad] (``direction_deg``), NED."""
+
+
+class PlantSpec(_Frozen):
+    model: Literal["nominal", "truth"] = "nominal"
+    """``nominal``: the controller's model ``M nu' + D(u) nu = tau``; ``truth``: 3-DOF with
+    rigid-body and added-mass Coriolis and the scale errors below."""
+    M_scale: Vec3 = (1.0, 1.0, 1.0)
+    """Factors on the diagonal of M (surge, sway, yaw) the controller does not know."""
+    D_scale: Vec3 = (1.0, 1.0, 1.0)
+    """Factors on the rows of D0 (surge, sway, yaw) the controller does not know."""
+    current: Current = Current()
+
+    @model_validator(mode="after")
+    def _pos(self):
+        if min(self.M_scale) <= 0 or min(self.D_scale) <= 0:
+            raise ValueError("scale factors must be > 0")
+        return self
+
+
+class SimulationSpec(_Frozen):
+    law: Literal["feedforward", "paper"] = "feedforward"
+    t_final: PosFloat = 400.0
+    """[s]."""
+    output_rate: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 2.0
+    """Samples per second in sim.h5 [Hz]."""
+    initial: InitialState = InitialState()
+    plant: PlantSpec = PlantSpec()
+    allocation: bool = True
+    """Allocate tau to the thrusters within their limits (else apply tau_cmd)."""
+    method: Literal["auto", "RK45", "DOP853", "LSODA", "Radau", "BDF"] = "auto"
+    """``auto``: RK45, switching to LSODA for stiff (paper) gains."""
+    rtol: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)] = 1e-6
+    atol: PosFloat = 1e-8
+    max_cross_track: PosFloat = 1e4
+    """|y1| beyond this ends the run as divergent [m]."""
+    max_speed: PosFloat = 100.0
+    """|nu| beyond this (m/s) ends the run as divergent."""
+
+
+class VerifySpec(_Frozen):
+    grid_points: Annotated[int, Field(ge=2, le=1_000_000)] = 1001
+    """Grid points per scheduled parameter for C.2 and C.3."""
+    samples: Annotated[int, Field(ge=10, le=10_000_000)] = 20000
+    """Random states for C.1 and the identity V_dot = W + L z."""
+    seed: int = 0
+    rtol: PosFloat = 1e-6
+    """Relative tolerance on V1dot <= 0 along the trajectory (of the largest term)."""
+    derivative_rtol: PosFloat = 2e-2
+    """Tolerance for recorded V1dot against the numerical derivative of V1."""
+
+
+class Spec(_Frozen):
+    """A whole study."""
+
+    vessel: VesselSpec = VesselSpec()
+    path: PathSpec
+    guidance: GuidanceSpec
+    design: DesignSpec
+    simulation: SimulationSpec = SimulationSpec()
+    verify: VerifySpec = VerifySpec()
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        g, d = self.guidance, self.design
+        if not d.parameter.min <= g.u_d <= d.parameter.max:
+            raise ValueError(
+                f"guidance.u_d = {g.u_d} must lie in design.parameter "
+                f"[{d.parameter.min}, {d.parameter.max}]")
+        if math.hypot(g.u_d, g.v_d) <= 0:
+            raise ValueError("desired speed must be > 0")
+        return self

@@ -1,0 +1,221 @@
+"""Vessel models: ``M nu' + D(p) nu = B_u u``, thrusters, and the truth model.
+
+Glossary: ``nu = [u, v, r]`` surge [m/s], sway [m/s], yaw rate [rad/s] (body frame);
+``tau`` generalized force [N, N, N m]; ``p`` the surge speed used to schedule (the paper's
+``v_x0``) [m/s]; ``q`` unmeasured uncertain scalars entering ``D`` affinely.
+
+The built-in supply vessel is Fossen's MSS ``supply.m`` (bis system, L = 76.2 m,
+m = 6000 t), converted to SI by ``M = m T Mbis T``, ``D = m sqrt(g/L) T Dbis T`` with
+``T = diag(1, 1, L)`` (Fossen 1994, sec. 7.2; Fossen and Strand 1999). Valid for U < 3 m/s.
+No I/O here.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .spec import VesselSpec
+
+G = 9.81
+"""Gravity [m/s^2] (MSS uses 9.81)."""
+
+SUPPLY_L = 76.2
+SUPPLY_MASS = 6.0e6
+SUPPLY_MBIS = np.array([[1.1274, 0.0, 0.0], [0.0, 1.8902, -0.0744], [0.0, -0.0744, 0.1278]])
+SUPPLY_DBIS = np.array([[0.0358, 0.0, 0.0], [0.0, 0.1183, -0.0124], [0.0, -0.0041, 0.0308]])
+SUPPLY_THRUSTER_T = np.array([
+    [0.0, 0.0, 0.0, 0.0, 1.0, 1.0],
+    [1.0, 1.0, 1.0, 1.0, 0.0, 0.0],
+    [30.0, 22.0, -22.0, -30.0, -8.0, 8.0],
+])
+SUPPLY_THRUSTER_K = np.array([3.2, 3.2, 3.2, 3.2, 31.2, 31.2])
+SUPPLY_N_MAX = np.array([250.0, 250.0, 250.0, 250.0, 160.0, 160.0])
+
+
+@dataclass(frozen=True)
+class Thrusters:
+    """``tau = T f``, ``f_i = K_i |n_i| n_i`` [N], ``|f_i| <= f_max_i``."""
+
+    T: np.ndarray
+    K: np.ndarray
+    n_max: np.ndarray
+    time_constant: np.ndarray
+
+    @property
+    def f_max(self) -> np.ndarray:
+        """Largest thrust of each thruster [N]."""
+        return self.K * self.n_max**2
+
+    @property
+    def n(self) -> int:
+        return self.T.shape[1]
+
+    def shaft_speed(self, f: np.ndarray) -> np.ndarray:
+        """Inverse of ``f = K |n| n`` [rpm]."""
+        return np.sign(f) * np.sqrt(np.abs(f) / self.K)
+
+
+@dataclass(frozen=True)
+class Vessel:
+    """Stateless description of the controller's model.
+
+    ``D(p, q) = D0 + p D1 + sum_k q_k Dq[k]``; ``A = -M^-1 D``, ``B = M^-1 B_u``.
+    """
+
+    M: np.ndarray
+    D0: np.ndarray
+    D1: np.ndarray
+    B_u: np.ndarray
+    tau_max: np.ndarray
+    thrusters: Thrusters | None = None
+    Dq: tuple[np.ndarray, ...] = ()
+    q_range: tuple[tuple[float, float], ...] = ()
+    q_nominal: tuple[float, ...] = ()
+    q_names: tuple[str, ...] = ()
+    length: float = 1.0
+    """Reference length for scaling [m]."""
+    Minv: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "Minv", np.linalg.inv(self.M))
+
+    def D(self, p, q=None) -> np.ndarray:
+        """Damping matrix at surge speed ``p`` [m/s] (scalar or array -> (..., 3, 3))."""
+        p = np.asarray(p, dtype=float)
+        D = self.D0 + p[..., None, None] * self.D1
+        q = self.q_nominal if q is None else q
+        for qk, Dk in zip(q, self.Dq):
+            D = D + np.asarray(qk, float)[..., None, None] * Dk
+        return D
+
+    def A(self, p, q=None) -> np.ndarray:
+        """``A(p) = -M^-1 D(p)`` [1/s] (the paper prints ``M^-1 D``: sign slip)."""
+        return -self.Minv @ self.D(p, q)
+
+    @property
+    def B(self) -> np.ndarray:
+        """``B = M^-1 B_u``."""
+        return self.Minv @ self.B_u
+
+    def vertices(self, p_min: float, p_max: float) -> np.ndarray:
+        """Corners of the parameter box: rows ``[p, q_1, ..., q_k]``; p varies slowest."""
+        axes = [(p_min, p_max)] + list(self.q_range)
+        return np.array(list(itertools.product(*axes)), dtype=float)
+
+    def A_at(self, theta: np.ndarray) -> np.ndarray:
+        """A at parameter rows ``theta = [p, q...]`` -> (n, 3, 3)."""
+        theta = np.atleast_2d(theta)
+        qs = [theta[:, 1 + k] for k in range(len(self.Dq))]
+        return self.A(theta[:, 0], qs if qs else None)
+
+
+def supply_vessel(x_g: float = 0.0) -> Vessel:
+    """Fossen's MSS supply vessel in SI with the paper's speed-dependent ``D(v_x0)``.
+
+    ``D23 = m v_x0 - Y_r``, ``D33 = m x_G v_x0 - N_r``: so ``D1[1, 2] = m`` and
+    ``D1[2, 2] = m x_G`` (paper sec. 3.1).
+    """
+    L, m = SUPPLY_L, SUPPLY_MASS
+    T = np.diag([1.0, 1.0, L])
+    M = m * T @ SUPPLY_MBIS @ T
+    D0 = m * np.sqrt(G / L) * T @ SUPPLY_DBIS @ T
+    D1 = np.zeros((3, 3))
+    D1[1, 2] = m
+    D1[2, 2] = m * x_g
+    thr = Thrusters(SUPPLY_THRUSTER_T.copy(), SUPPLY_THRUSTER_K.copy(), SUPPLY_N_MAX.copy(),
+                    np.zeros(6))
+    return Vessel(M=M, D0=D0, D1=D1, B_u=np.eye(3), tau_max=capacity(thr), thrusters=thr,
+                  length=L)
+
+
+def capacity(thr: Thrusters) -> np.ndarray:
+    """Largest generalized force in each DOF alone [N, N, N m]: ``sum_j |T_ij| f_max_j``."""
+    return np.abs(thr.T) @ thr.f_max
+
+
+def from_spec(spec: VesselSpec) -> Vessel:
+    """Build the vessel a spec describes."""
+    if spec.model == "supply":
+        base = supply_vessel(spec.x_g)
+        M, D0, D1, thr, L = base.M, base.D0, base.D1, base.thrusters, base.length
+    else:
+        M, D0, D1 = (np.array(getattr(spec, k), float) for k in ("M", "D0", "D1"))
+        M = 0.5 * (M + M.T)
+        thr = None
+        L = float(np.sqrt(M[2, 2] / M[1, 1]))
+    if spec.thrusters is not None:
+        t = spec.thrusters
+        thr = Thrusters(np.array(t.T, float), np.array(t.K, float),
+                        np.array(t.n_max_rpm, float),
+                        np.array(t.time_constant or [0.0] * len(t.K), float))
+    B_u = np.eye(3) if spec.B_u is None else np.array(spec.B_u, float)
+    tau_max = np.array(spec.tau_max, float) if spec.tau_max is not None else capacity(thr)
+    unc = spec.uncertainty
+    return Vessel(
+        M=M, D0=D0, D1=D1, B_u=B_u, tau_max=tau_max, thrusters=thr,
+        Dq=tuple(np.array(u.D_coef, float) for u in unc),
+        q_range=tuple((u.min, u.max) for u in unc),
+        q_nominal=tuple(u.nominal if u.nominal is not None else 0.5 * (u.min + u.max)
+                        for u in unc),
+        q_names=tuple(u.name for u in unc),
+        length=L,
+    )
+
+
+# --------------------------------------------------------------------------- truth plant
+@dataclass(frozen=True)
+class TruthPlant:
+    """3-DOF ``M nu_r' + C_RB(nu_r) nu_r + C_A(nu_r) nu_r + D nu_r = tau`` (Fossen 2011,
+    eq. 6.111 with a constant irrotational current, ``nu_r = nu - nu_c``).
+
+    ``M`` and ``D0`` are the controller's with scale factors the controller does not know.
+    The ``m u r`` term of the paper's ``D(v_x0)`` is part of ``C_RB`` here, so ``D`` is
+    ``D0`` only. ``C_A`` is built from the added-mass part ``M_A = M - M_RB``.
+    """
+
+    M: np.ndarray
+    D: np.ndarray
+    M_RB: np.ndarray
+    M_A: np.ndarray
+    current: np.ndarray
+    """Current velocity in NED [m/s] (north, east)."""
+    Minv: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "Minv", np.linalg.inv(self.M))
+
+    def coriolis(self, nu: np.ndarray) -> np.ndarray:
+        """``(C_RB(nu) + C_A(nu)) nu`` for 3-DOF, Fossen 2011 eqs. 6.43 and 6.51."""
+        u, v, r = nu
+        m = self.M_RB[0, 0]
+        mxg = self.M_RB[1, 2]
+        crb = np.array([-m * v * r - mxg * r * r, m * u * r, mxg * u * r])
+        a11, a22, a23 = self.M_A[0, 0], self.M_A[1, 1], self.M_A[1, 2]
+        ca = np.array([(a22 * v + a23 * r) * r, -a11 * u * r,
+                       -(a22 * v + a23 * r) * u + a11 * u * v])
+        return crb + ca
+
+
+def truth_plant(vessel: Vessel, M_scale, D_scale, current_ned, rigid_body=None) -> TruthPlant:
+    """The truth plant built from the controller's model and scale errors.
+
+    ``M_truth = S M S`` with ``S = diag(sqrt(M_scale))`` (diagonal entries scaled by
+    ``M_scale``, symmetry kept); ``D_truth = diag(D_scale) D0``. ``rigid_body`` is
+    ``(m, x_g, I_z)``; default for the supply vessel ``(6000 t, 0, m (0.25 L)^2)``, otherwise
+    90 % of the diagonal of ``M`` (an assumption, stated in docs/theory.md).
+    """
+    S = np.diag(np.sqrt(np.asarray(M_scale, float)))
+    M = S @ vessel.M @ S
+    D = np.diag(np.asarray(D_scale, float)) @ vessel.D0
+    if rigid_body is None:
+        if np.isclose(vessel.length, SUPPLY_L):
+            rigid_body = (SUPPLY_MASS, 0.0, SUPPLY_MASS * (0.25 * SUPPLY_L) ** 2)
+        else:
+            rigid_body = (0.9 * vessel.M[0, 0], 0.0, 0.9 * vessel.M[2, 2])
+    m, x_g, Iz = rigid_body
+    M_RB = np.array([[m, 0.0, 0.0], [0.0, m, m * x_g], [0.0, m * x_g, Iz]])
+    return TruthPlant(M=M, D=D, M_RB=M_RB, M_A=M - M_RB,
+                      current=np.asarray(current_ned, float))
