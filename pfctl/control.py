@@ -1,0 +1,101 @@
+"""The two velocity control laws and the Lyapunov function V1 (docs/theory.md sec. 4).
+
+With ``z = nu - phi`` (the paper prints ``z = y + phi``: sign slip), ``P`` from C.2,
+``K(p) = W(p) P`` scheduled on the measured surge speed clipped to the design range, and
+``L = dV/dx g2``:
+
+- ``feedforward`` (corrected): ``u = K z + B^-1 (phi_dot - A(p) phi - P^-1 (Kz z + L^T)/(2 mu))``
+  gives ``V1_dot = W - z^T (Kz - mu (P F + F^T P)) z <= W`` for the nominal model.
+- ``paper`` (as printed): ``u = K nu + B^-1 (phi_dot - P^-1 (Kz z + L^T)/(2 mu))``
+  gives ``V1_dot = W - z^T Kz z + mu z^T (P F + F^T P) z + 2 mu z^T P F phi``; since
+  ``phi != 0`` at the path, only ultimately bounded.
+
+``V1 = V + mu z^T P z``. All functions are vectorized over leading axes. No I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .design.polytope import interpolate_W
+from .guidance import KinematicLaw, path_errors
+from .vessel import Vessel
+
+LAWS = ("feedforward", "paper")
+
+
+@dataclass(frozen=True)
+class Controller:
+    """Everything the control law needs, frozen: the model, the design and the law."""
+
+    law: str
+    kin: KinematicLaw
+    vessel: Vessel
+    W_ends: np.ndarray
+    P: np.ndarray
+    Kz: np.ndarray
+    mu: float
+    p_min: float
+    p_max: float
+
+    @property
+    def Pinv(self) -> np.ndarray:
+        return np.linalg.inv(self.P)
+
+    def scheduling(self, u_meas):
+        """The scheduling parameter: measured surge speed clipped to the range [m/s]."""
+        return np.clip(u_meas, self.p_min, self.p_max)
+
+    def gain(self, u_meas) -> np.ndarray:
+        """``K(p) = W(p) P`` at the measured surge speed."""
+        return interpolate_W(self.W_ends, u_meas, self.p_min, self.p_max) @ self.P
+
+    def command(self, eta, nu, s, path) -> dict:
+        """Commanded input ``u`` (``tau = B_u u``) and the signals it is made of.
+
+        ``eta`` (..., 3), ``nu`` (..., 3), ``s`` (...). Returns a dict with ``u``,
+        ``tau_cmd``, ``phi``, ``phi_dot``, ``z``, ``L``, ``s_dot``, ``delta``,
+        ``s1``, ``y1``, ``psi_f``, ``psi_c``, ``kappa``, ``K``.
+        """
+        s1, y1, psi_f, psi_c, kappa = path_errors(eta, s, path)
+        dk = path.dcurvature(s)
+        phi, phi_dot, s_dot, delta = self.kin.phi_and_rate(s1, y1, psi_f, kappa, dk, nu)
+        z = nu - phi
+        L = self.kin.coupling(s1, y1, psi_f)
+        K = self.gain(nu[..., 0])
+        Pinv = self.Pinv
+        corr = np.einsum("ij,...j->...i", Pinv,
+                         np.einsum("ij,...j->...i", self.Kz, z) + L) / (2.0 * self.mu)
+        Binv = np.linalg.inv(self.vessel.B)
+        if self.law == "feedforward":
+            A = self.vessel.A(self.scheduling(nu[..., 0]))
+            ff = phi_dot - np.einsum("...ij,...j->...i", A, phi) - corr
+            u = np.einsum("...ij,...j->...i", K, z) + np.einsum("ij,...j->...i", Binv, ff)
+        elif self.law == "paper":
+            ff = phi_dot - corr
+            u = np.einsum("...ij,...j->...i", K, nu) + np.einsum("ij,...j->...i", Binv, ff)
+        else:
+            raise ValueError(f"unknown law {self.law!r}; expected one of {LAWS}")
+        tau = np.einsum("ij,...j->...i", self.vessel.B_u, u)
+        return dict(u=u, tau_cmd=tau, phi=phi, phi_dot=phi_dot, z=z, L=L, s_dot=s_dot,
+                    delta=delta, s1=s1, y1=y1, psi_f=psi_f, psi_c=psi_c, kappa=kappa, K=K)
+
+    def V1(self, s1, y1, psi_f, z):
+        """``V1 = V + mu z^T P z`` [m^2]."""
+        return self.kin.V(s1, y1, psi_f) + self.mu * np.einsum("...i,ij,...j->...", z,
+                                                               self.P, z)
+
+    def V1_rate(self, sig: dict, x_dot, nu_dot):
+        """``dV1/dt`` along the actual motion: ``dV/dx x_dot + 2 mu z^T P (nu_dot - phi_dot)``.
+
+        ``x_dot`` is the tuple ``(s1_dot, y1_dot, psi_f_dot)`` of the real kinematics.
+        """
+        kin = self.kin
+        s1, y1, psi_f, z = sig["s1"], sig["y1"], sig["psi_f"], sig["z"]
+        e = psi_f - kin.delta(y1)
+        dVdx = (s1, y1 - e * kin.ddelta_dy1(y1) / kin.gamma, e / kin.gamma)
+        Vdot = dVdx[0] * x_dot[0] + dVdx[1] * x_dot[1] + dVdx[2] * x_dot[2]
+        zdot = nu_dot - sig["phi_dot"]
+        return Vdot + 2.0 * self.mu * np.einsum("...i,ij,...j->...", z, self.P, zdot)
