@@ -1,0 +1,163 @@
+"""The ``pfctl`` command line: a few lines around one workflow call per command.
+
+Heavy modules (numpy, scipy, picos, h5py, matplotlib) are imported inside the commands so
+that ``pfctl --help`` stays fast. Exit codes: 0 ok, 1 verification failed, 2 bad input,
+3 infeasible design or numerical failure.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import traceback
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from . import __version__
+from .errors import EXIT_BAD_INPUT, EXIT_NUMERICAL, EXIT_VERIFY_FAILED, PfctlError
+
+app = typer.Typer(
+    add_completion=False, no_args_is_help=True, rich_markup_mode=None,
+    help="Design and verify path-following controllers for fully actuated marine vessels "
+         "(Kaminer, Yakimenko, Pascoal, IFAC 2005), as printed and corrected.\n\n"
+         "Example: pfctl design configs/paper_circle.yaml && pfctl simulate && pfctl verify",
+)
+
+_state = {"debug": False, "quiet": False, "verbose": False}
+
+
+def _version(value: bool):
+    if value:
+        typer.echo(f"pfctl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main_options(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                 help="Print the version and exit."),
+    debug: bool = typer.Option(False, "--debug", help="Show tracebacks of errors."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print errors only."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Print more detail."),
+):
+    _state.update(debug=debug, quiet=quiet, verbose=verbose)
+
+
+def _say(text: str):
+    if not _state["quiet"]:
+        typer.echo(text)
+
+
+def _run(fn):
+    """Run a workflow; turn every error into one line on stderr and its exit code."""
+    try:
+        return fn()
+    except PfctlError as exc:
+        if _state["debug"]:
+            traceback.print_exc()
+        typer.echo(f"pfctl: error: {exc}", err=True)
+        raise typer.Exit(exc.exit_code) from None
+    except KeyboardInterrupt:
+        typer.echo("pfctl: interrupted; finished outputs are intact", err=True)
+        raise typer.Exit(130) from None
+    except typer.Exit:
+        raise
+    except Exception as exc:  # an unexpected failure: still one line, exit 3
+        if _state["debug"]:
+            traceback.print_exc()
+        msg = str(exc).splitlines()[0] if str(exc) else ""
+        typer.echo(f"pfctl: internal error: {type(exc).__name__}: {msg} "
+                   "(rerun with --debug for the traceback)", err=True)
+        raise typer.Exit(EXIT_NUMERICAL) from None
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+@app.command()
+def design(
+    config: Path = typer.Argument(..., help="YAML spec, e.g. configs/paper_circle.yaml"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o",
+                                       help="Run directory (default results/<config stem>)"),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+):
+    """Solve the vertex LMIs (C.2) and the Kz condition (C.3); write DIR/design.h5.
+
+    Example: pfctl design configs/paper_circle.yaml --out results/circle
+    """
+    from . import workflows
+
+    summary = _run(lambda: workflows.design(config, out))
+    if as_json:
+        typer.echo(json.dumps(summary, indent=2))
+        return
+    keys = ["file", "objective", "alpha", "input_bound", "margin_c2", "margin_c3", "b1", "b2",
+            "b3", "mu", "region", "kz_mode", "K_norm_max", "P_condition", "solver", "status",
+            "solves", "solve_time"]
+    _say("design: certified (rechecked in SI)")
+    for k in keys:
+        _say(f"  {k:<12} {_fmt(summary[k])}")
+
+
+@app.command()
+def simulate(
+    target: Optional[Path] = typer.Argument(
+        None, help="RUN_DIR with design.h5, or a CONFIG (designs first if needed); "
+                   "default: the most recent run"),
+    no_plot: bool = typer.Option(False, "--no-plot", help="Skip the PNG figures."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+):
+    """Integrate the closed loop; write RUN_DIR/sim.h5 and the plots.
+
+    Example: pfctl simulate results/paper_circle --no-plot
+    """
+    from . import workflows
+
+    summary = _run(lambda: workflows.simulate(target, plot=not no_plot))
+    if as_json:
+        typer.echo(json.dumps(summary, indent=2))
+        return
+    _say(f"simulate: {summary['status']} ({summary['message']})")
+    for k in ("run", "law", "plant", "t_end", "final_abs_y1", "max_abs_y1",
+              "peak_force_over_capacity", "saturated_fraction", "method", "rhs_evaluations",
+              "wall_time"):
+        _say(f"  {k:<26} {_fmt(summary[k])}")
+    for f in summary["files"]:
+        _say(f"  wrote {f}")
+
+
+@app.command()
+def verify(
+    run_dir: Optional[Path] = typer.Argument(None, help="Run directory (default: latest)"),
+    as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
+):
+    """Check every claim of the design and simulation without the solver.
+
+    Exit 0 only if every check passes; 1 if any is bounded or fails; 2 for bad input.
+    Example: pfctl verify results/paper_circle
+    """
+    from . import workflows
+    from .verify import table
+
+    checks, report = _run(lambda: workflows.verify(run_dir))
+    if as_json:
+        typer.echo(json.dumps(report, indent=2, default=float))
+    else:
+        _say(table(checks))
+        _say(f"overall: {report['overall']}  (wrote {report['run']}/verify.json)")
+    if report["overall"] != "pass":
+        raise typer.Exit(EXIT_VERIFY_FAILED)
+
+
+def main():
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

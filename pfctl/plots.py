@@ -1,0 +1,95 @@
+"""Figures of a run (matplotlib, Agg): the paper's Fig. 2 and Fig. 3, and V1 / thrusters.
+
+Reads only a Trajectory-like mapping of arrays; writes PNG files atomically.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _ship_outline(x, y, psi, L=76.2, B=18.0):
+    """Hull outline (bow at +L/2) rotated to heading psi, NED -> plot (east, north)."""
+    hx = np.array([0.5, 0.3, -0.5, -0.5, 0.3, 0.5]) * L
+    hy = np.array([0.0, 0.5, 0.5, -0.5, -0.5, 0.0]) * B
+    c, s = np.cos(psi), np.sin(psi)
+    n = x + c * hx - s * hy
+    e = y + s * hx + c * hy
+    return e, n
+
+
+def _save(fig, target: Path):
+    from .io.hdf5 import atomic_path
+
+    with atomic_path(target) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+
+
+def plot_run(data: dict, path_points: np.ndarray, out_dir: Path, title: str = "",
+             thrust_max=None, ship_length: float = 76.2) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    t, eta = data["t"], data["eta"]
+    written = []
+
+    fig, ax = plt.subplots(figsize=(7, 7))
+    ax.plot(path_points[:, 1], path_points[:, 0], "k--", lw=1, label="path")
+    ax.plot(eta[:, 1], eta[:, 0], "b", lw=1.5, label="vessel track")
+    step = max(len(t) // 12, 1)
+    for k in range(0, len(t), step):
+        e, n = _ship_outline(eta[k, 0], eta[k, 1], eta[k, 2], L=ship_length,
+                             B=ship_length * 0.24)
+        ax.fill(e, n, color="tab:blue", alpha=0.25, lw=0.5)
+    ax.plot(eta[0, 1], eta[0, 0], "go", label="start")
+    ax.plot(data["path_xy"][0, 1], data["path_xy"][0, 0], "rx", label="target at start")
+    ax.set_xlabel("east y [m]")
+    ax.set_ylabel("north x [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    ax.set_title(f"Path following (Fig. 2) {title}")
+    _save(fig, out_dir / "path.png")
+    plt.close(fig)
+    written.append(out_dir / "path.png")
+
+    fig, axs = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    axs[0].plot(t, data["errors"][:, 0]); axs[0].set_ylabel("s1 [m]")
+    axs[1].plot(t, data["errors"][:, 1]); axs[1].set_ylabel("y1 [m]")
+    axs[2].plot(t, np.degrees(data["delta"])); axs[2].set_ylabel("delta [deg]")
+    axs[3].plot(t, np.degrees(data["r_c"])); axs[3].set_ylabel("r_c [deg/s]")
+    axs[3].set_xlabel("t [s]")
+    for a in axs:
+        a.grid(True, alpha=0.3)
+    axs[0].set_title(f"Time histories (Fig. 3) {title}")
+    fig.tight_layout()
+    _save(fig, out_dir / "histories.png")
+    plt.close(fig)
+    written.append(out_dir / "histories.png")
+
+    fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    axs[0].semilogy(t, np.maximum(data["V1"], 1e-12))
+    axs[0].set_ylabel("V1 [m^2]")
+    axs[0].grid(True, which="both", alpha=0.3)
+    thr = data.get("thrust")
+    if thr is not None and thr.size and thrust_max is not None and len(thrust_max):
+        use = np.abs(thr) / np.asarray(thrust_max)
+        for i in range(use.shape[1]):
+            axs[1].plot(t, 100 * use[:, i], lw=1, label=f"thruster {i + 1}")
+        axs[1].axhline(100, color="r", ls="--", lw=1, label="limit")
+        axs[1].set_ylabel("|thrust| / max [%]")
+        axs[1].legend(ncol=4, fontsize=7)
+    else:
+        axs[1].plot(t, data["tau"]); axs[1].set_ylabel("tau [N, N, N m]")
+    axs[1].set_xlabel("t [s]")
+    axs[1].grid(True, alpha=0.3)
+    fig.tight_layout()
+    _save(fig, out_dir / "lyapunov.png")
+    plt.close(fig)
+    written.append(out_dir / "lyapunov.png")
+    return written

@@ -1,0 +1,46 @@
+"""Independent verification of a design and its simulation (no solver is called)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import vessel as vessel_mod
+from ..guidance import KinematicLaw
+from .checks import BOUNDED, FAIL, PASS, Check, overall, table  # noqa: F401
+from .kinematic import check_c1, check_identity
+from .lmi_grid import check_c2, check_c3, parameter_grid
+from .lyapunov import check_derivative, check_trajectory, performance
+
+
+def model_mismatch(spec, sim: dict) -> float:
+    """Largest ``|nu_dot_truth - nu_dot_model|`` on the run's samples [SI]."""
+    p = spec.simulation.plant
+    if p.model != "truth":
+        return 0.0
+    ves = vessel_mod.from_spec(spec.vessel)
+    tr = vessel_mod.truth_plant(ves, p.M_scale, p.D_scale, np.zeros(2))
+    worst = 0.0
+    for nu, tau in zip(sim["nu"], sim["tau"]):
+        a_true = tr.Minv @ (tau - tr.coriolis(nu) - tr.D @ nu)
+        a_model = ves.Minv @ (tau - ves.D(nu[0]) @ nu)
+        worst = max(worst, float(np.linalg.norm(a_true - a_model)))
+    return worst
+
+
+def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None) -> list[Check]:
+    """Every check the files support. ``A_of_theta`` overrides the vessel model's A."""
+    ves = vessel_mod.from_spec(spec.vessel)
+    A_of_theta = A_of_theta or ves.A_at
+    v = spec.verify
+    grid = parameter_grid(design, v.grid_points, ves.q_range)
+    law = KinematicLaw.from_spec(spec.guidance)
+    checks = [check_c2(design, A_of_theta, grid), check_c3(design, A_of_theta, grid),
+              check_c1(law, design.attrs, v.samples, v.seed),
+              check_identity(law, design.attrs, v.samples, v.seed)]
+    if sim is not None:
+        attrs = dict(sim_attrs or {})
+        attrs["model_mismatch_max"] = model_mismatch(spec, sim)
+        checks.append(check_trajectory(sim, attrs, design, spec, A_of_theta, grid))
+        checks.append(check_derivative(sim, v.derivative_rtol))
+        checks.append(performance(sim, attrs))
+    return checks

@@ -1,0 +1,62 @@
+"""C.2 and C.3 rechecked on a dense parameter grid, with numpy only (no solver).
+
+``K(p)`` is interpolated exactly as the controller does, and ``A(p)`` comes from the
+vessel model (a callable), not from the vertex matrices, so a model that is not affine in
+``p`` between the vertices is caught here.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from ..design.polytope import c3_margin, decay_certified, interpolate_W
+from .checks import FAIL, PASS, Check
+
+
+def parameter_grid(design, n: int, q_range=()) -> np.ndarray:
+    """Rows ``[p, q...]``: ``n`` points in p (plus the vertices), q at its box corners."""
+    p_min, p_max = design.p_range
+    p = np.union1d(np.linspace(p_min, p_max, n), design.vertices[:, 0])
+    qs = list(itertools.product(*q_range)) if q_range else [()]
+    return np.array([(pi,) + tuple(q) for pi in p for q in qs], dtype=float)
+
+
+def closed_loop_F(design, A_of_theta, theta):
+    """``F(theta) = A(theta) + B K(p)`` on the grid rows."""
+    p_min, p_max = design.p_range
+    K = interpolate_W(design.W_ends(), theta[:, 0], p_min, p_max) @ design.P
+    return A_of_theta(theta) + design.B @ K
+
+
+def check_c2(design, A_of_theta, theta) -> Check:
+    name = "C.2 vertex LMI on grid"
+    P = design.P
+    w = np.linalg.eigvalsh(0.5 * (P + P.T))
+    if w.min() <= 0 or not np.allclose(P, P.T, rtol=1e-8, atol=0):
+        return Check(name, FAIL, float(w.min() / w.max()), "P",
+                     "P is not symmetric positive definite", {"P_eigs": w.tolist()})
+    F = closed_loop_F(design, A_of_theta, theta)
+    a = decay_certified(F, P)
+    j = int(np.argmin(a))
+    alpha = float(design.attrs.get("alpha", 0.0))
+    where = "p=" + ", ".join(f"{v:.4g}" for v in theta[j])
+    ok = a[j] > 0 and a[j] >= alpha - 1e-6
+    summary = (f"F^T P + P F <= -2 a P with worst a = {a[j]:.4g} 1/s "
+               f"(design alpha {alpha:.4g}) over {len(theta)} points")
+    return Check(name, PASS if ok else FAIL, float(a[j]), where, summary,
+                 {"worst_decay": float(a[j]), "alpha": alpha, "points": len(theta)})
+
+
+def check_c3(design, A_of_theta, theta) -> Check:
+    name = "C.3 Kz Schur LMI on grid"
+    at = design.attrs
+    F = closed_loop_F(design, A_of_theta, theta)
+    m = c3_margin(design.Kz, design.P, F, at["b1"], at["b2"], at["b3"], at["mu"])
+    j = int(np.argmin(m))
+    where = "p=" + ", ".join(f"{v:.4g}" for v in theta[j])
+    ok = m[j] > 0
+    return Check(name, PASS if ok else FAIL, float(m[j]), where,
+                 f"smallest normalized eigenvalue {m[j]:.3e} over {len(theta)} points",
+                 {"points": len(theta)})

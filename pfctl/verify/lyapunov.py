@@ -1,0 +1,175 @@
+"""Along-trajectory checks of ``V1`` and the performance of a run (docs/theory.md sec. 6).
+
+Certified case (feedforward law, nominal plant, no current): ``V1dot <= tol`` at every
+unsaturated sample. Otherwise the theory gives only a residual level ``V_res``:
+
+    V1dot <= -b1 X^2 - lam Z^2 + a1 X Z + a0 Z + c1 X,   X = |x~|, Z = |z|
+
+with ``lam = min_p lambda_min(Kz - mu (P F + F^T P))``; for the paper law
+``a1 = 2 mu g b2``, ``a0 = 2 mu g b3`` (``g = max_p |P F|``); model error adds
+``2 mu |P| d_max`` to ``a0`` (``d_max`` the largest acceleration mismatch on the run); a
+current ``V_c`` gives ``c1 = |V_c| sqrt(2 + (delta'_max/gamma)^2)``. ``V_res`` is the
+largest ``V1 <= c_x X^2 + mu lambda_max(P) Z^2`` on the set where that bound is >= 0; then
+``V1dot < 0`` must hold wherever ``V1 > V_res``, and ``|y1| <= sqrt(2 V_res)`` ultimately.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .checks import BOUNDED, FAIL, PASS, Check
+
+
+def residual_level(b1, lam, a1, a0, c1, cx, cz, n=4001) -> float:
+    """``V_res`` by rays in the (X, Z) quadrant; inf when the bound is not negative
+    definite at large ``(X, Z)``."""
+    th = np.linspace(0.0, np.pi / 2, n)
+    c, s = np.cos(th), np.sin(th)
+    q = b1 * c**2 + lam * s**2 - a1 * c * s
+    lin = a0 * s + c1 * c
+    if np.any(q <= 0):
+        return float("inf")
+    rho = np.maximum(lin, 0.0) / q
+    return float(np.max(rho**2 * (cx * c**2 + cz * s**2)))
+
+
+def intervals(mask: np.ndarray, t: np.ndarray) -> list[tuple[float, float]]:
+    out, start = [], None
+    for i, m in enumerate(mask):
+        if m and start is None:
+            start = t[i]
+        if not m and start is not None:
+            out.append((float(start), float(t[i - 1])))
+            start = None
+    if start is not None:
+        out.append((float(start), float(t[-1])))
+    return out
+
+
+def check_trajectory(sim: dict, sim_attrs: dict, design, spec, A_of_theta, grid) -> Check:
+    """The along-trajectory ``V1`` check, certified or bounded as the case requires."""
+    from .lmi_grid import closed_loop_F
+
+    name = "V1 along trajectory"
+    t, V1, V1dot, sat = sim["t"], sim["V1"], sim["V1dot"], sim["saturated"].astype(bool)
+    s_sim = spec.simulation
+    cur = s_sim.plant.current.speed
+    certified = (s_sim.law == "feedforward" and s_sim.plant.model == "nominal" and cur == 0)
+    n_sat = int(sat.sum())
+    sat_info = {"saturated_samples": n_sat, "saturated_fraction": float(sat.mean()),
+                "saturated_intervals": intervals(sat, t)[:20]}
+    if n_sat == len(t):
+        return Check(name, FAIL, None, "whole run", "thrusters saturated throughout: "
+                     "the certificate covers no sample", sat_info)
+    ok = ~sat
+    scale = float(np.max(np.abs(V1dot[ok]))) + 1e-300
+    tol = spec.verify.rtol * scale
+    at = design.attrs
+    if certified:
+        viol = V1dot[ok] - tol
+        j = int(np.argmax(viol))
+        tj = float(t[ok][j])
+        passed = viol[j] <= 0
+        return Check(name, PASS if passed else FAIL, float(-V1dot[ok][j] / scale),
+                     f"t={tj:.1f} s",
+                     f"V1dot <= {spec.verify.rtol:g} max|V1dot| at {int(ok.sum())} "
+                     f"unsaturated samples ({n_sat} saturated excluded)",
+                     {"tolerance": tol, **sat_info})
+    # bounded case
+    F = closed_loop_F(design, A_of_theta, grid)
+    P, Kz, mu = design.P, design.Kz_law, float(at["mu"])
+    PF = P @ F
+    Q = Kz - mu * (PF + np.swapaxes(PF, -1, -2))
+    lam = float(np.min(np.linalg.eigvalsh(0.5 * (Q + np.swapaxes(Q, -1, -2)))[:, 0]))
+    g = float(np.max(np.linalg.norm(PF, ord=2, axis=(1, 2))))
+    a1 = a0 = 0.0
+    if s_sim.law == "paper":
+        a1, a0 = 2 * mu * g * at["b2"], 2 * mu * g * at["b3"]
+    dmax = float(sim_attrs.get("model_mismatch_max", 0.0))
+    a0 += 2 * mu * float(np.linalg.norm(P, 2)) * dmax
+    gamma = spec.guidance.gamma
+    c1 = cur * np.sqrt(2 + (at["ddelta_max"] / gamma) ** 2)
+    cx = max(0.5, 0.5 / gamma)
+    cz = mu * float(np.linalg.eigvalsh(P)[-1])
+    Vres = residual_level(at["b1"], lam, a1, a0, c1, cx, cz)
+    detail = {"V_res": Vres, "y1_ultimate_bound": float(np.sqrt(2 * Vres)),
+              "lambda_Q": lam, "a1": a1, "a0": a0, "c1": c1, "model_mismatch_max": dmax,
+              **sat_info}
+    if not np.isfinite(Vres):
+        return Check(name, FAIL, None, "-", "no residual level: the bound on V1dot is not "
+                     f"negative at large errors (lambda_Q = {lam:.3g})", detail)
+    above = ok & (V1 > Vres)
+    if not above.any():
+        return Check(name, BOUNDED, float(Vres), "-",
+                     f"V1 stays below V_res = {Vres:.3g} m^2; |y1| <= "
+                     f"{np.sqrt(2 * Vres):.3g} m ultimately (not asymptotic)", detail)
+    viol = V1dot[above] - tol
+    j = int(np.argmax(viol))
+    tj = float(t[above][j])
+    status = BOUNDED if viol[j] < 0 else FAIL
+    return Check(name, status, float(-V1dot[above][j] / scale), f"t={tj:.1f} s",
+                 f"V1dot < 0 where V1 > V_res = {Vres:.3g} m^2 ({int(above.sum())} samples); "
+                 f"ultimate |y1| <= {np.sqrt(2 * Vres):.3g} m", detail)
+
+
+def check_derivative(sim: dict, rtol: float) -> Check:
+    """Recorded ``V1dot`` against a numerical derivative of the recorded ``V1``."""
+    name = "V1dot vs numerical derivative"
+    t, V1, V1dot = sim["t"], sim["V1"], sim["V1dot"]
+    if len(t) < 5:
+        return Check(name, FAIL, None, "-", "too few samples", {})
+    num = np.gradient(V1, t, edge_order=2)
+    psi = sim["errors"][:, 2]
+    sat = sim["saturated"].astype(bool)
+    jump = np.zeros(len(t), bool)
+    wrap = np.abs(np.diff(psi)) > np.pi
+    jump[1:] |= wrap
+    jump[:-1] |= wrap
+    edge = np.zeros(len(t), bool)
+    chg = np.diff(sat.astype(int)) != 0
+    edge[1:] |= chg
+    edge[:-1] |= chg
+    use = ~(jump | edge)
+    use[[0, -1]] = False
+    scale = np.abs(V1dot) + np.abs(num)
+    ref = float(np.max(np.abs(V1dot[use]))) if use.any() else 1.0
+    err = np.abs(num - V1dot) / np.maximum(scale, 1e-3 * ref)
+    err[~use] = 0.0
+    j = int(np.argmax(err))
+    ok = err[j] <= rtol
+    return Check(name, PASS if ok else FAIL, float(rtol - err[j]), f"t={t[j]:.1f} s",
+                 f"max relative difference {err[j]:.2e} (tolerance {rtol:g}) at "
+                 f"{int(use.sum())} samples", {"max_rel_error": float(err[j])})
+
+
+def performance(sim: dict, sim_attrs: dict) -> Check:
+    t, y1 = sim["t"], np.abs(sim["errors"][:, 1])
+    tau, cap = sim["tau"], np.asarray(sim_attrs["tau_max"], float)
+
+    def settle(level):
+        above = np.flatnonzero(y1 > level)
+        if above.size == 0:
+            return 0.0
+        return float(t[above[-1] + 1]) if above[-1] + 1 < len(t) else None
+
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    thrust = sim.get("thrust")
+    fmax = np.asarray(sim_attrs.get("thrust_max", []), float)
+    peak_thr = (float(np.max(np.abs(thrust) / fmax))
+                if thrust is not None and thrust.size and fmax.size else None)
+    m = {"final_abs_y1": float(y1[-1]), "rms_y1": float(np.sqrt(np.mean(y1**2))),
+         "settling_time_5m": settle(5.0), "settling_time_1m": settle(1.0),
+         "peak_force_over_capacity": float(np.max(np.abs(tau) / cap)),
+         "peak_thrust_over_limit": peak_thr,
+         "time_saturated": float(sim["saturated"].sum() * dt),
+         "run_status": sim_attrs.get("status"), "message": sim_attrs.get("message")}
+    diverged = sim_attrs.get("status") != "completed"
+    s5, s1 = m["settling_time_5m"], m["settling_time_1m"]
+    fmt = lambda v: "never" if v is None else f"{v:.0f} s"  # noqa: E731
+    summary = (f"final |y1| {m['final_abs_y1']:.3g} m, settles to 5 m at {fmt(s5)}, to 1 m "
+               f"at {fmt(s1)}, peak force/capacity {m['peak_force_over_capacity']:.2f}, "
+               f"saturated {m['time_saturated']:.0f} s")
+    if diverged:
+        summary = f"run diverged: {sim_attrs.get('message')}"
+    return Check("performance", FAIL if diverged else PASS, None,
+                 f"t_end={t[-1]:.0f} s", summary, m)

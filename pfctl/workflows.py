@@ -1,0 +1,169 @@
+"""Load -> compute -> write: the only place where I/O meets the numerics.
+
+Each function is one command of the CLI and returns a plain summary mapping.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .io import hdf5
+from .io.yamlspec import load_spec, parse_spec_text
+
+RESULTS = Path("results")
+
+
+def default_run_dir(config: str | Path) -> Path:
+    return RESULTS / Path(config).stem
+
+
+def _check_writable(out_dir: Path) -> None:
+    probe = out_dir
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise InputError(f"{out_dir}: {probe} is not a directory")
+    import os
+
+    if not os.access(probe, os.W_OK):
+        raise InputError(f"{out_dir}: not writable")
+
+
+def design(config, out=None) -> dict:
+    """``pfctl design``: solve, recheck, write ``design.h5``."""
+    from .design.synthesis import synthesize
+
+    spec, text = load_spec(config)
+    out_dir = Path(out) if out else default_run_dir(config)
+    _check_writable(out_dir)
+    d = synthesize(spec)
+    target = out_dir / "design.h5"
+    hdf5.write_design(target, d, text)
+    return design_summary(d, target)
+
+
+def design_summary(d, target) -> dict:
+    a = d.attrs
+    return {
+        "file": str(target), "objective": a["objective"], "alpha": a["alpha"],
+        "b1": a["b1"], "b2": a["b2"], "b3": a["b3"], "mu": a["mu"], "region": a["region"],
+        "margin_c2": a["margin_c2"], "margin_c3": a["margin_c3"],
+        "input_bound": a["input_bound"], "solver": a["solver"], "status": a["status"],
+        "solve_time": a["solve_time"], "solves": a["solves"],
+        "P_condition": float(np.linalg.cond(d.P)),
+        "K_norm_max": float(np.max(np.linalg.norm(d.K, 2, axis=(1, 2)))),
+        "Kz_trace": float(np.trace(d.Kz)), "kz_mode": a["kz_mode"],
+        "vertices": d.vertices.tolist(),
+    }
+
+
+def load_run_design(run_dir: Path):
+    """Read ``design.h5`` and its embedded spec; check they belong together."""
+    from . import vessel as vessel_mod
+
+    path = run_dir / "design.h5"
+    d, text = hdf5.read_design(path)
+    spec = parse_spec_text(text, source=f"{path} (embedded spec)")
+    ves = vessel_mod.from_spec(spec.vessel)
+    expected = ves.vertices(spec.design.parameter.min, spec.design.parameter.max)
+    if (d.vertices.shape != expected.shape or not np.allclose(d.vertices, expected)
+            or not np.allclose(d.M, ves.M, rtol=1e-9)):
+        raise InputError(f"{path}: the design does not match its spec (vessel or parameter "
+                         "range differ); run pfctl design again")
+    return spec, d, text
+
+
+def _latest_run() -> Path:
+    runs = sorted(RESULTS.glob("*/design.h5"), key=lambda p: p.stat().st_mtime)
+    if not runs:
+        raise InputError("no run found under results/; give a RUN_DIR or a CONFIG")
+    return runs[-1].parent
+
+
+def resolve_run(target) -> Path:
+    """RUN_DIR, CONFIG (designs first if needed) or None (the most recent run)."""
+    if target is None:
+        return _latest_run()
+    p = Path(target)
+    if p.is_dir():
+        return p
+    if p.suffix in (".yaml", ".yml") or p.is_file():
+        spec, text = load_spec(p)
+        run = default_run_dir(p)
+        h5 = run / "design.h5"
+        if h5.exists():
+            try:
+                _, old_text = hdf5.read_design(h5)
+                if old_text == text:
+                    return run
+            except InputError:
+                pass
+        design(p, run)
+        return run
+    raise InputError(f"{p}: no such run directory or config file")
+
+
+def simulate(target=None, plot=True) -> dict:
+    """``pfctl simulate``: integrate the closed loop, write ``sim.h5`` and plots."""
+    from .simulate import simulate as run_sim
+
+    run = resolve_run(target)
+    spec, d, text = load_run_design(run)
+    t0 = time.perf_counter()
+    traj = run_sim(spec, d)
+    wall = time.perf_counter() - t0
+    target_h5 = run / "sim.h5"
+    hdf5.write_sim(target_h5, traj, hdf5.sha256_text(text), hdf5.sha256_file(run / "design.h5"))
+    written = [str(target_h5)]
+    if plot:
+        from . import paths as paths_mod
+        from .plots import plot_run
+
+        path = paths_mod.from_spec(spec.path)
+        s = np.linspace(0, path.length, 2000)
+        thr = traj.attrs.get("thrust_max") or None
+        written += [str(p) for p in plot_run(traj.data, path.point(s), run,
+                                             title=f"({spec.simulation.law} law)",
+                                             thrust_max=thr)]
+    data = traj.data
+    y1 = np.abs(data["errors"][:, 1])
+    return {"run": str(run), "status": traj.attrs["status"], "message": traj.attrs["message"],
+            "law": spec.simulation.law, "plant": spec.simulation.plant.model,
+            "t_end": float(data["t"][-1]), "final_abs_y1": float(y1[-1]),
+            "max_abs_y1": float(y1.max()),
+            "peak_force_over_capacity": float(np.max(np.abs(data["tau"]) /
+                                                     np.asarray(traj.attrs["tau_max"]))),
+            "saturated_fraction": float(np.mean(data["saturated"])),
+            "rhs_evaluations": traj.attrs["integrator_nfev"],
+            "method": traj.attrs["integrator_method"], "wall_time": wall, "files": written}
+
+
+def verify(run_dir=None) -> tuple[list, dict]:
+    """``pfctl verify``: every check the run directory supports; writes verify.json."""
+    from .verify import overall, verify_run
+
+    run = resolve_run(run_dir) if run_dir is None else Path(run_dir)
+    if not run.is_dir():
+        raise InputError(f"{run}: not a run directory")
+    spec, d, text = load_run_design(run)
+    sim = sim_attrs = None
+    if (run / "sim.h5").exists():
+        sim, sim_attrs = hdf5.read_sim(run / "sim.h5")
+        if sim_attrs.get("spec_sha256") != hdf5.sha256_text(text):
+            raise InputError(f"{run / 'sim.h5'}: made from another spec than design.h5 "
+                             "(spec sha256 mismatch); run pfctl simulate again")
+        if sim_attrs.get("design_sha256") != hdf5.sha256_file(run / "design.h5"):
+            raise InputError(f"{run / 'sim.h5'}: made from another design than design.h5 "
+                             "(design sha256 mismatch); run pfctl simulate again")
+        if "saturated" not in sim:
+            sim["saturated"] = np.zeros(len(sim["t"]), bool)
+    checks = verify_run(spec, d, sim, sim_attrs)
+    report = {"run": str(run), "overall": overall(checks),
+              "checks": [c.to_dict() for c in checks]}
+    hdf5.write_text_atomic(run / "verify.json", json.dumps(report, indent=2, default=float))
+    return checks, report
