@@ -319,7 +319,29 @@ class PlantSpec(_Frozen):
         return self
 
 
+class BaselineSpec(_Frozen):
+    """Industry baseline: integral line-of-sight guidance (Fossen 2011, sec. 10.3.3; MSS
+    ``ILOSpsi``) with PID velocity/heading control, using the same thrust allocation."""
+
+    lookahead: PosFloat = 150.0
+    """Look-ahead distance Delta [m]."""
+    kappa: PosFloat = 0.05
+    """ILOS integral gain kappa [-]."""
+    surge_bandwidth: PosFloat = 0.1
+    """Closed-loop bandwidth of the surge-speed PI loop [rad/s]."""
+    heading_bandwidth: PosFloat = 0.05
+    """Closed-loop natural frequency of the heading PID loop [rad/s]."""
+    sway_bandwidth: PosFloat = 0.1
+    """Bandwidth of the sway-velocity (v -> v_d = 0) P loop [rad/s]."""
+    zeta: PosFloat = 1.0
+    """Relative damping of the heading loop [-]."""
+
+
 class SimulationSpec(_Frozen):
+    controller: Literal["kaminer", "ilos_pid"] = "kaminer"
+    """``kaminer``: the paper's path-following controller (law below); ``ilos_pid``: the
+    baseline of :class:`BaselineSpec`."""
+    baseline: BaselineSpec = BaselineSpec()
     law: Literal["feedforward", "paper"] = "feedforward"
     t_final: PosFloat = 400.0
     """[s]."""

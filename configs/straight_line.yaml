@@ -1,0 +1,20 @@
+# A straight track due north-east, the vessel starting 150 m to port of it heading north.
+# Same vessel, guidance and design choices as paper_circle.yaml (see its comments).
+vessel: {model: supply}
+path:
+  type: straight
+  start: [0.0, 0.0]
+  heading_deg: 45.0
+  length: 2000.0
+guidance: {K1: 0.1, K2: 0.03, theta_a: 1.0, eps: 20.0, gamma: 1.0e-4, u_d: 2.0}
+design:
+  parameter: {min: 0.5, max: 2.8}
+  objective: max_decay
+  input_bound: {fraction: 0.5, velocity_error: [0.5, 0.2, 0.01]}
+  mu: 1.0e4
+  kz: {mode: zero}
+  R_y: 1000.0
+simulation:
+  law: feedforward
+  t_final: 600.0
+  initial: {x: 100.0, y: -50.0, psi_deg: 0.0, u: 2.0}
