@@ -154,6 +154,31 @@ def verify(
         raise typer.Exit(EXIT_VERIFY_FAILED)
 
 
+@app.command()
+def init(
+    target: Path = typer.Argument(Path("pfctl.yaml"), help="Where to write the starter spec"),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing file."),
+):
+    """Write a commented starter spec.
+
+    Example: pfctl init my_study.yaml && pfctl design my_study.yaml
+    """
+    from importlib.resources import files
+
+    from .errors import InputError
+    from .io.hdf5 import write_text_atomic
+
+    def write():
+        if target.exists() and not force:
+            raise InputError(f"{target}: exists; use --force to overwrite")
+        if target.is_dir():
+            raise InputError(f"{target}: is a directory")
+        write_text_atomic(target, (files("pfctl") / "data" / "starter.yaml").read_text())
+
+    _run(write)
+    _say(f"wrote {target}")
+
+
 def main():
     """Console-script entry point."""
     app()
