@@ -1,4 +1,4 @@
-# A straight track due north-east, the vessel starting 150 m to port of it heading north.
+# A straight track due north-east, the vessel starting 106 m to port of it heading east.
 # Same vessel, guidance and design choices as paper_circle.yaml (see its comments).
 vessel: {model: supply}
 path:
@@ -17,4 +17,4 @@ design:
 simulation:
   law: feedforward
   t_final: 600.0
-  initial: {x: 100.0, y: -50.0, psi_deg: 0.0, u: 2.0}
+  initial: {x: 100.0, y: -50.0, psi_deg: 90.0, u: 2.0}

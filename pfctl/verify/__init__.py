@@ -38,6 +38,10 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None) -> list[
               check_c1(law, design.attrs, v.samples, v.seed),
               check_identity(law, design.attrs, v.samples, v.seed)]
     if sim is not None:
+        from .. import paths as paths_mod
+
+        sim = dict(sim)
+        sim["kappa"] = paths_mod.from_spec(spec.path).curvature(sim["s"])
         attrs = dict(sim_attrs or {})
         attrs["model_mismatch_max"] = model_mismatch(spec, sim)
         checks.append(check_trajectory(sim, attrs, design, spec, A_of_theta, grid))

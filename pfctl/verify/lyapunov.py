@@ -53,6 +53,9 @@ def check_trajectory(sim: dict, sim_attrs: dict, design, spec, A_of_theta, grid)
     name = "V1 along trajectory"
     t, V1, V1dot, sat = sim["t"], sim["V1"], sim["V1dot"], sim["saturated"].astype(bool)
     s_sim = spec.simulation
+    if not np.all(np.isfinite(V1dot)):
+        return Check(name, FAIL, None, "-", "no Lyapunov function recorded (controller "
+                     f"{s_sim.controller!r} has no certificate)", {})
     cur = s_sim.plant.current.speed
     certified = (s_sim.law == "feedforward" and s_sim.plant.model == "nominal" and cur == 0)
     n_sat = int(sat.sum())
@@ -61,7 +64,20 @@ def check_trajectory(sim: dict, sim_attrs: dict, design, spec, A_of_theta, grid)
     if n_sat == len(t):
         return Check(name, FAIL, None, "whole run", "thrusters saturated throughout: "
                      "the certificate covers no sample", sat_info)
-    ok = ~sat
+    p_min, p_max = design.p_range
+    u = sim["nu"][:, 0]
+    outside = (u < p_min) | (u > p_max)
+    sat_info["outside_range_samples"] = int(outside.sum())
+    jumps = _curvature_jumps(sim)
+    if jumps.any():
+        j_idx = np.flatnonzero(jumps)
+        rise = V1[np.minimum(j_idx + 1, len(V1) - 1)] - V1[j_idx]
+        sat_info["curvature_jumps"] = int(jumps.sum())
+        sat_info["max_V1_rise_at_jumps"] = float(max(rise.max(), 0.0))
+    ok = ~sat & ~outside
+    if not ok.any():
+        return Check(name, FAIL, None, "whole run", "no sample inside the certificate "
+                     "(saturated or surge speed outside the design range)", sat_info)
     scale = float(np.max(np.abs(V1dot[ok]))) + 1e-300
     tol = spec.verify.rtol * scale
     at = design.attrs
@@ -73,7 +89,10 @@ def check_trajectory(sim: dict, sim_attrs: dict, design, spec, A_of_theta, grid)
         return Check(name, PASS if passed else FAIL, float(-V1dot[ok][j] / scale),
                      f"t={tj:.1f} s",
                      f"V1dot <= {spec.verify.rtol:g} max|V1dot| at {int(ok.sum())} "
-                     f"unsaturated samples ({n_sat} saturated excluded)",
+                     f"samples ({n_sat} saturated, {int(outside.sum())} outside the "
+                     "speed range excluded)"
+                     + (f"; V1 jumps at {int(jumps.sum())} curvature joints"
+                        if jumps.any() else ""),
                      {"tolerance": tol, **sat_info})
     # bounded case
     F = closed_loop_F(design, A_of_theta, grid)
@@ -112,6 +131,15 @@ def check_trajectory(sim: dict, sim_attrs: dict, design, spec, A_of_theta, grid)
                  f"ultimate |y1| <= {np.sqrt(2 * Vres):.3g} m", detail)
 
 
+def _curvature_jumps(sim: dict) -> np.ndarray:
+    """True at sample i when the path curvature changes between samples i and i+1."""
+    k = sim.get("kappa")
+    out = np.zeros(len(sim["t"]), bool)
+    if k is not None and len(k) > 1:
+        out[:-1] = np.abs(np.diff(k)) > 1e-12
+    return out
+
+
 def check_derivative(sim: dict, rtol: float) -> Check:
     """Recorded ``V1dot`` against a numerical derivative of the recorded ``V1``."""
     name = "V1dot vs numerical derivative"
@@ -129,6 +157,10 @@ def check_derivative(sim: dict, rtol: float) -> Check:
     chg = np.diff(sat.astype(int)) != 0
     edge[1:] |= chg
     edge[:-1] |= chg
+    kj = _curvature_jumps(sim)
+    for shift in (0, 1, 2):  # the central difference spans two intervals
+        edge[shift:] |= kj[: len(kj) - shift]
+    edge[:-1] |= kj[1:]
     use = ~(jump | edge)
     use[[0, -1]] = False
     scale = np.abs(V1dot) + np.abs(num)

@@ -1,0 +1,160 @@
+"""The design stage: tightness of max_decay, C.2 on a dense grid, C.3, refusals."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pfctl.design import lmi
+from pfctl.design.polytope import c3_margin, decay_certified, polytope
+from pfctl.design.synthesis import _recheck_c2, synthesize
+from pfctl.errors import InfeasibleError
+from pfctl.io.yamlspec import load_spec, spec_from_mapping
+from pfctl import vessel as vessel_mod
+from pfctl.verify.lmi_grid import check_c2, parameter_grid
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def circle():
+    spec, _ = load_spec(ROOT / "configs" / "paper_circle.yaml")
+    return spec, synthesize(spec)
+
+
+def _with(spec, **design):
+    d = spec.model_dump()
+    d["design"].update(design)
+    return spec_from_mapping(d)
+
+
+def _scaled(spec):
+    ves = vessel_mod.from_spec(spec.vessel)
+    poly = polytope(ves, spec.design.parameter.min, spec.design.parameter.max)
+    A_s, B_s = poly.scaled()
+    box = lmi.box_corners(spec.design.input_bound.velocity_error) @ np.linalg.inv(poly.S).T
+    return poly, A_s, B_s, box
+
+
+def test_max_decay_is_tight(circle):
+    spec, d = circle
+    alpha = d.attrs["alpha"]
+    assert 0.01 < alpha < spec.design.max_decay_upper
+    poly, A_s, B_s, box = _scaled(spec)
+    f = spec.design.input_bound.fraction
+    ok = lmi.solve_c2(A_s, B_s, poly.p_index, alpha, box, f)
+    assert ok.Y is not None
+    _recheck_c2(poly, ok.W, ok.Y, alpha, f, box)  # raises if the SI certificate fails
+    worse = lmi.solve_c2(A_s, B_s, poly.p_index, alpha + 1e-3, box, f)
+    if worse.Y is not None:  # the solver may return a point: its SI recheck must fail
+        with pytest.raises(InfeasibleError):
+            _recheck_c2(poly, worse.W, worse.Y, alpha + 1e-3, f, box)
+
+
+def test_c2_holds_on_1001_grid(circle):
+    spec, d = circle
+    ves = vessel_mod.from_spec(spec.vessel)
+    grid = parameter_grid(d, 1001)
+    chk = check_c2(d, ves.A_at, grid)
+    assert chk.status == "pass"
+    assert chk.margin >= d.attrs["alpha"] - 1e-6
+    # Independent of the Lyapunov test: a decay rate alpha bounds the spectral abscissa.
+    p = grid[:, 0]
+    lam = (p - p.min()) / (p.max() - p.min())
+    W = (1 - lam)[:, None, None] * d.W_ends()[0] + lam[:, None, None] * d.W_ends()[1]
+    F = ves.A(p) + d.B @ (W @ d.P)
+    assert np.linalg.eigvals(F).real.max() <= -d.attrs["alpha"] + 1e-6
+
+
+def test_design_records_contract(circle):
+    _, d = circle
+    n = d.vertices.shape[0]
+    assert d.W.shape == d.K.shape == d.A.shape == d.D.shape == (n, 3, 3)
+    np.testing.assert_allclose(d.B, np.linalg.inv(d.M) @ d.B_u)
+    np.testing.assert_allclose(d.K, d.W @ d.P)
+    np.testing.assert_allclose(d.A, -np.linalg.solve(d.M, d.D))
+    for key in ("alpha", "b1", "b2", "b3", "mu", "region", "objective", "solver", "status",
+                "margin_c2", "margin_c3", "solve_time"):
+        assert key in d.attrs
+    assert np.linalg.eigvalsh(d.P).min() > 0
+    # P is normalized by the ellipsoid: the velocity-error box lies inside z^T P z <= 1.
+    assert d.attrs["box_in_ellipsoid"] <= 1 + 1e-6
+
+
+def test_c3_kz_is_min_trace_and_tight(circle):
+    spec, d = circle
+    a = d.attrs
+    F = d.A + d.B @ d.K
+    m = c3_margin(d.Kz, d.P, F, a["b1"], a["b2"], a["b3"], a["mu"])
+    assert m.min() > 0
+    shrunk = c3_margin(0.98 * d.Kz, d.P, F, a["b1"], a["b2"], a["b3"], a["mu"])
+    assert shrunk.min() < 0
+
+
+def test_recheck_refuses_flipped_gains(circle):
+    spec, d = circle
+    poly, A_s, B_s, box = _scaled(spec)
+    res = lmi.solve_c2(A_s, B_s, poly.p_index, 0.01, box, spec.design.input_bound.fraction)
+    with pytest.raises(InfeasibleError, match="certificate failed"):
+        _recheck_c2(poly, -res.W, res.Y, 0.01, None, box)
+
+
+def test_infeasible_design_is_refused(circle, tmp_path):
+    spec, _ = circle
+    fast = _with(spec, objective="feasible", decay_rate=1.0)
+    with pytest.raises(InfeasibleError, match="C.2 infeasible"):
+        synthesize(fast)
+    # Through the CLI: exit 3, one line, no file.
+    import yaml
+    from typer.testing import CliRunner
+
+    from pfctl.cli import app
+
+    cfg = tmp_path / "fast.yaml"
+    cfg.write_text(yaml.safe_dump(fast.model_dump(mode="json")))
+    res = CliRunner().invoke(app, ["design", str(cfg), "--out", str(tmp_path / "run")])
+    assert res.exit_code == 3
+    assert "C.2 infeasible for decay rate 1.0" in res.output
+    assert not (tmp_path / "run" / "design.h5").exists()
+    # With a tiny input bound the best decay is the open-loop one (zero gain is feasible).
+    slow = synthesize(_with(spec, input_bound={"fraction": 1e-4,
+                                               "velocity_error": [0.5, 0.2, 0.01]}))
+    assert slow.attrs["alpha"] == pytest.approx(0.0114, abs=1e-3)
+
+
+def test_feasible_and_input_bound_objectives(circle):
+    spec, _ = circle
+    d1 = synthesize(_with(spec, objective="feasible", decay_rate=0.05))
+    F = d1.A + d1.B @ d1.K
+    assert decay_certified(F, d1.P).min() >= 0.05 - 1e-6
+    d2 = synthesize(_with(spec, objective="input_bound", decay_rate=0.05))
+    fstar = d2.attrs["input_bound"]
+    assert fstar < spec.design.input_bound.fraction  # less force needed than allowed
+    poly, A_s, B_s, box = _scaled(spec)
+    below = lmi.solve_c2(A_s, B_s, poly.p_index, 0.05, box, 0.97 * fstar)
+    if below.Y is not None:
+        with pytest.raises(InfeasibleError):
+            chk = _recheck_c2(poly, below.W, below.Y, 0.05, None, box)
+            if chk["input_gain"] > 0.97 * fstar * (1 + 1e-6):
+                raise InfeasibleError("bound exceeded")
+
+
+def test_box_of_uncertain_parameters(circle):
+    spec, _ = circle
+    d = spec.model_dump()
+    m = 6.0e6
+    d["vessel"]["uncertainty"] = [{"name": "yaw_damping", "D_coef": [[0, 0, 0], [0, 0, 0],
+                                                                       [0, 0, 3.85e8]],
+                                   "min": -0.2, "max": 0.2}]
+    s = spec_from_mapping(d)
+    des = synthesize(s)
+    assert des.vertices.shape == (4, 2)
+    # The gain does not depend on the unmeasured parameter.
+    p = des.vertices[:, 0]
+    for pv in np.unique(p):
+        rows = des.W[p == pv]
+        np.testing.assert_allclose(rows[0], rows[1])
+    ves = vessel_mod.from_spec(s.vessel)
+    chk = check_c2(des, ves.A_at, parameter_grid(des, 201, ves.q_range))
+    assert chk.status == "pass"
+    del m

@@ -1,0 +1,68 @@
+"""The vessel model against Fossen's published bis numbers (MSS supply.m)."""
+
+import numpy as np
+import pytest
+
+from pfctl import vessel
+
+# Published in Fossen's MSS supply.m (bis system); independent of our conversion code.
+MBIS = [[1.1274, 0, 0], [0, 1.8902, -0.0744], [0, -0.0744, 0.1278]]
+DBIS = [[0.0358, 0, 0], [0, 0.1183, -0.0124], [0, -0.0041, 0.0308]]
+
+
+def test_si_matrices_match_bis():
+    v = vessel.supply_vessel()
+    L, m, g = 76.2, 6.0e6, 9.81
+    # Bis normalization (Fossen 1994, table 7.2): mass m, length L, time sqrt(L/g).
+    scale_M = np.array([[m, m, m * L], [m, m, m * L], [m * L, m * L, m * L * L]])
+    scale_D = scale_M * np.sqrt(g / L)
+    np.testing.assert_allclose(v.M / scale_M, MBIS, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(v.D0 / scale_D, DBIS, rtol=1e-12, atol=1e-15)
+    # Spot values computed by hand: M11 = 1.1274 * 6e6, M33 = 0.1278 * 6e6 * 76.2^2.
+    assert v.M[0, 0] == pytest.approx(6.7644e6)
+    assert v.M[2, 2] == pytest.approx(0.1278 * 6e6 * 76.2**2)
+    # The paper's D(v_x0): D23 = m v_x0 - Y_r, D33 = m x_G v_x0 - N_r.
+    assert v.D(2.0)[1, 2] - v.D(0.0)[1, 2] == pytest.approx(2.0 * m)
+    assert np.allclose(v.D(2.0)[2, 2], v.D0[2, 2])  # x_G = 0
+    vx = vessel.supply_vessel(x_g=1.5)
+    assert vx.D(2.0)[2, 2] - vx.D0[2, 2] == pytest.approx(2.0 * m * 1.5)
+
+
+def test_thrusters_match_published_capacity():
+    v = vessel.supply_vessel()
+    # 4 tunnel thrusters of 200 kN and 2 main propellers of 799 kN.
+    np.testing.assert_allclose(v.thrusters.f_max, [2e5] * 4 + [798720.0] * 2)
+    assert v.tau_max[0] == pytest.approx(2 * 798720.0)
+    assert v.tau_max[1] == pytest.approx(4 * 2e5)
+    assert np.linalg.matrix_rank(v.thrusters.T) == 3
+
+
+def test_A_is_minus_Minv_D():
+    v = vessel.supply_vessel()
+    for p in (0.5, 1.7, 3.0):
+        A = v.A(p)
+        # Independent route: solve M A = -D.
+        np.testing.assert_allclose(v.M @ A, -v.D(p), rtol=1e-10, atol=1e-6)
+        # The paper's printed M^-1 D would be unstable: eigenvalues with positive real part.
+        assert np.all(np.linalg.eigvals(np.linalg.solve(v.M, v.D(p))).real > 0)
+
+
+def test_open_loop_stable_over_range():
+    v = vessel.supply_vessel()
+    p = np.linspace(0.0, 3.0, 301)
+    eig = np.linalg.eigvals(v.A(p))
+    assert eig.real.max() < 0
+    # The slowest mode is the yaw/sway one, about 90 s; surge ~ M11/D11 = 88 s.
+    assert 1 / -eig.real.max() == pytest.approx(87.8, rel=0.05)
+
+
+def test_truth_plant_reduces_to_model_at_zero_speed():
+    v = vessel.supply_vessel()
+    tr = vessel.truth_plant(v, (1, 1, 1), (1, 1, 1), (0, 0))
+    np.testing.assert_allclose(tr.M, v.M)
+    np.testing.assert_allclose(tr.coriolis(np.zeros(3)), 0.0)
+    # Coriolis does no work: nu . C(nu) nu = 0 (skew-symmetric C).
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        nu = rng.normal(size=3) * [2, 0.5, 0.02]
+        assert abs(nu @ tr.coriolis(nu)) < 1e-6 * np.abs(tr.coriolis(nu)).sum() * 3
