@@ -1,0 +1,188 @@
+"""The closed loop: invariance of the path, convergence, the paper law's stall, V1dot,
+thrust allocation and divergence handling."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq, lsq_linear
+
+from pfctl import paths, vessel as vessel_mod
+from pfctl.allocation import Allocator
+from pfctl.design.synthesis import synthesize
+from pfctl.io.yamlspec import load_spec, spec_from_mapping
+from pfctl.simulate import build_loop, simulate
+from pfctl.verify.lyapunov import check_derivative
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def spec_of(name, **sim):
+    spec, _ = load_spec(ROOT / "configs" / name)
+    if not sim:
+        return spec
+    d = spec.model_dump()
+    for k, v in sim.items():
+        d["simulation"][k] = v
+    return spec_from_mapping(d)
+
+
+@pytest.fixture(scope="module")
+def circle_run():
+    spec = spec_of("paper_circle.yaml")
+    d = synthesize(spec)
+    return spec, d, simulate(spec, d)
+
+
+def test_straight_line_zero_error_stays():
+    base = spec_of("straight_line.yaml").model_dump()
+    base["simulation"]["initial"] = {"x": 0.0, "y": 0.0, "psi": np.pi / 4, "u": 2.0,
+                                     "v": 0.0, "r": 0.0}
+    base["simulation"]["t_final"] = 300.0
+    spec = spec_from_mapping(base)
+    tr = simulate(spec, synthesize(spec))
+    assert tr.attrs["status"] == "completed"
+    assert np.max(np.abs(tr["errors"][:, :2])) < 1e-6
+    assert np.max(np.abs(tr["nu"][:, 0] - 2.0)) < 1e-6
+    # The force that holds 2 m/s against damping: D11 * u_d.
+    D11 = vessel_mod.supply_vessel().D0[0, 0]
+    np.testing.assert_allclose(tr["tau"][:, 0], D11 * 2.0, rtol=1e-6)
+
+
+def test_feedforward_converges_on_circle(circle_run):
+    spec, d, tr = circle_run
+    t, y1 = tr["t"], np.abs(tr["errors"][:, 1])
+    assert y1[0] >= 300.0  # the paper's large initial offset
+    assert np.degrees(abs(tr["delta"][0])) > 70.0  # approach angle starts near 90 deg
+    assert y1[t >= 300.0].max() < 5.0
+    assert y1[-1] < 1.0
+    fmax = np.asarray(tr.attrs["thrust_max"])
+    assert np.all(np.abs(tr["thrust"]) <= fmax * (1 + 1e-9))
+    assert not tr["saturated"].any()  # the certificate covers the whole run
+    np.testing.assert_allclose(tr["tau"], tr["tau_cmd"], rtol=1e-6, atol=1e-3)
+    assert np.all(tr["V1dot"] <= 1e-6 * np.abs(tr["V1dot"]).max())
+    assert tr["V1"][-1] < 1e-6 * tr["V1"][0]
+
+
+def test_V1dot_matches_numerical_derivative(circle_run):
+    spec, d, tr = circle_run
+    chk = check_derivative(tr.data, 2e-2)
+    assert chk.status == "pass", chk.summary
+    # Independently of the check: a fine re-simulation of 20 s, differenced.
+    loop = build_loop(spec, d)
+    X = np.array([loop.initial_state(np.array([-650.0, 0, 0]), np.array([2.0, 0, 0]))])
+    sig = loop.evaluate(0.0, X[0])
+    V1, V1dot = loop.V1_and_rate(sig)
+    h = 1e-3
+    Xp = X[0] + h * loop.rhs(0.0, X[0])
+    Xm = X[0] - h * loop.rhs(0.0, X[0])
+    Vp = loop.V1_and_rate(loop.evaluate(h, Xp))[0]
+    Vm = loop.V1_and_rate(loop.evaluate(-h, Xm))[0]
+    assert (Vp - Vm) / (2 * h) == pytest.approx(V1dot, rel=1e-4)
+
+
+def test_paper_law_steady_offset_matches_equilibrium():
+    """On a straight line the printed law stalls: K nu drags the speed to an equilibrium
+    that we compute independently by root finding on the closed-loop equations."""
+    base = spec_of("straight_line.yaml").model_dump()
+    base["path"] = {"type": "straight", "start": [0.0, 0.0], "heading": 0.0, "length": 1e5}
+    base["design"]["mu"] = 1e5
+    base["simulation"].update(law="paper", t_final=1500.0,
+                              initial={"x": 0.0, "y": 0.0, "psi": 0.0, "u": 2.0, "v": 0.0,
+                                       "r": 0.0})
+    spec = spec_from_mapping(base)
+    d = synthesize(spec)
+    tr = simulate(spec, d)
+    loop = build_loop(spec, d)
+    ctrl, ves, g = loop.controller, loop.vessel, spec.guidance
+
+    def surge_balance(u):
+        s1 = (u - g.u_d) / g.K1  # s1_dot = 0: the target moves with the vessel
+        # Target at s = 0, vessel at x = s1 on the line: errors (s1, 0, 0).
+        eta = np.array([s1, 0.0, 0.0])
+        nu = np.array([u, 0.0, 0.0])
+        sig = ctrl.command(eta, nu, 0.0, loop.path)
+        return (sig["tau_cmd"] - ves.D(u) @ nu)[0]
+
+    u_eq = brentq(surge_balance, 1e-9, 2.0, xtol=1e-14)
+    s1_eq = (u_eq - g.u_d) / g.K1
+    u_end, s1_end = tr["nu"][-1, 0], tr["errors"][-1, 0]
+    assert u_eq < 0.05  # a stall: far from the desired 2 m/s
+    assert u_end == pytest.approx(u_eq, rel=1e-3)
+    assert s1_end == pytest.approx(s1_eq, rel=1e-4)
+
+
+def test_literal_paper_diverges():
+    spec = spec_of("paper_literal.yaml")
+    tr = simulate(spec, synthesize(spec))
+    assert tr.attrs["status"] == "diverged"
+    assert "exceeded" in tr.attrs["message"]
+    assert len(tr["t"]) >= 1 and np.all(np.isfinite(tr["eta"]))  # partial run kept
+    # Unit mismatch: with gamma = 1, 350 m of error asks hundreds of rad/s of yaw rate.
+    assert abs(tr["phi"][0, 2]) > 50.0
+
+
+# --------------------------------------------------------------------------- allocation
+ALLOC = Allocator(vessel_mod.supply_vessel().thrusters, vessel_mod.supply_vessel().tau_max)
+
+
+def test_allocation_meets_feasible_force():
+    rng = np.random.default_rng(3)
+    thr = ALLOC.thrusters
+    for _ in range(200):
+        f_true = rng.uniform(-0.95, 0.95, 6) * thr.f_max
+        tau = thr.T @ f_true
+        f = ALLOC.allocate(tau)
+        assert np.all(np.abs(f) <= thr.f_max * (1 + 1e-12))
+        np.testing.assert_allclose(thr.T @ f, tau, rtol=1e-6, atol=1e-3 * np.abs(tau).max())
+
+
+def test_allocation_respects_limits_when_infeasible():
+    rng = np.random.default_rng(4)
+    thr = ALLOC.thrusters
+    W = 1.0 / ALLOC.tau_max
+    for _ in range(50):
+        tau = rng.normal(size=3) * ALLOC.tau_max * 3.0
+        f = ALLOC.allocate(tau)
+        assert np.all(np.abs(f) <= thr.f_max)
+        # Optimal: no feasible thrust does better (independent solve of the same problem).
+        ref = lsq_linear(thr.T * W[:, None], tau * W, bounds=(-thr.f_max, thr.f_max))
+        res = np.linalg.norm(W * (thr.T @ f - tau))
+        assert res <= np.linalg.norm(W * (thr.T @ ref.x - tau)) * (1 + 1e-3) + 1e-9
+
+
+# --------------------------------------------------------------------------- paths
+@pytest.mark.parametrize("path", [
+    paths.lawnmower((0, 0), 0.3, 600, 200, 4, "starboard"),
+    paths.waypoints([(0, 0), (500, 0), (500, 400), (900, 900)], 80.0),
+    paths.circle((10, -5), 250.0, "ccw"),
+])
+def test_paths_are_tangent_continuous(path):
+    s = np.linspace(0, path.length * (1 - 1e-12), 20001)  # a closed path wraps at length
+    p = path.point(s)
+    step = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    ds = np.diff(s)
+    np.testing.assert_allclose(step, ds, rtol=1e-4)  # unit speed: s is arc length
+    h = path.heading(s)
+    assert np.max(np.abs(np.diff(h))) < 1e-2
+    # Heading is the direction of motion.
+    mid = 0.5 * (s[1:] + s[:-1])
+    d = np.diff(p, axis=0)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (np.arctan2(d[:, 1], d[:, 0])
+                                                     - path.heading(mid)))), 0.0, atol=1e-4)
+    # Curvature is the rate of heading.
+    k = path.curvature(mid)
+    inside = path.curvature(s[:-1]) == path.curvature(s[1:])  # not straddling a joint
+    assert inside.sum() > len(inside) - 20
+    np.testing.assert_allclose((np.diff(h) / ds)[inside], k[inside], rtol=1e-6, atol=1e-9)
+
+
+def test_waypoints_fillet_too_large_is_refused():
+    with pytest.raises(ValueError, match="turn_radius too large"):
+        paths.waypoints([(0, 0), (100, 0), (100, 100)], 500.0)
+
+
+def test_closest_point():
+    c = paths.circle((0, 0), 300.0, "cw")
+    s = c.closest(np.array([-650.0, 0.0]))
+    np.testing.assert_allclose(c.point(s), [-300.0, 0.0], atol=1e-4)
