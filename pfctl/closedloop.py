@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .allocation import Allocator
+from .baseline import BaselineController
 from .control import Controller
 from .paths import Path
 from .vessel import TruthPlant, Vessel
@@ -42,9 +43,24 @@ class ClosedLoop:
     current: np.ndarray = field(default_factory=lambda: np.zeros(2))
     time_constant: np.ndarray | None = None
     """Thruster time constants [s]; None: instantaneous thrust."""
+    baseline: BaselineController | None = None
+    """The ILOS + PID baseline (``simulation.controller: ilos_pid``); None: the Kaminer
+    ``controller``. Its states ``xi`` follow the thrust states: ``X[ix_xi]``."""
+
+    @property
+    def n_thrust_states(self) -> int:
+        return len(self.time_constant) if self.has_thrust_states else 0
+
+    @property
+    def ix_xi(self) -> slice:
+        """Slice of the baseline controller's states in ``X`` (empty for Kaminer)."""
+        i = IX_F + self.n_thrust_states
+        return slice(i, i + (self.baseline.n_states if self.baseline is not None else 0))
 
     @property
     def n_states(self) -> int:
+        if self.baseline is not None:
+            return self.ix_xi.stop
         return IX_F + (len(self.time_constant) if self.has_thrust_states else 0)
 
     @property
@@ -90,6 +106,8 @@ class ClosedLoop:
     # ---- the right-hand side -----------------------------------------------------
     def evaluate(self, t, X) -> dict:
         """Every signal of the loop at one state (used by ``rhs`` and for recording)."""
+        if self.baseline is not None:
+            return self._evaluate_baseline(t, X)
         eta, nu, s = X[IX_ETA], X[IX_NU], X[IX_S]
         sig = self.controller.command(eta, nu, s, self.path)
         tau_cmd = sig["tau_cmd"]
@@ -105,12 +123,37 @@ class ClosedLoop:
                    s_dot_applied=s_dot)
         return sig
 
+    def _evaluate_baseline(self, t, X) -> dict:
+        """``evaluate`` for the ILOS + PID baseline (same signal names)."""
+        eta, nu, s = X[IX_ETA], X[IX_NU], X[IX_S]
+        nthr = self.n_thrust_states
+        c, sn = np.cos(eta[2]), np.sin(eta[2])
+        eta_dot = np.array([c * nu[0] - sn * nu[1] + self.current[0],
+                            sn * nu[0] + c * nu[1] + self.current[1], nu[2]])
+        sig = self.baseline.command(eta, nu, s, X[self.ix_xi], self.path, eta_dot[:2])
+        tau_cmd = sig["tau_cmd"]
+        f_cmd = self.thrust_command(tau_cmd)
+        f = X[IX_F:IX_F + nthr] if nthr else f_cmd
+        tau = self.applied(tau_cmd, f)
+        nu_dot = self.nu_dot(nu, tau)
+        s_dot = self.s_rate(s, sig["s_dot"])
+        sig.update(tau=tau, f_cmd=f_cmd, f=f, nu_dot=nu_dot, eta_dot=eta_dot,
+                   s_dot_applied=s_dot)
+        return sig
+
     def rhs(self, t, X):
         sig = self.evaluate(t, X)
         dX = np.empty_like(X)
         dX[IX_ETA] = sig["eta_dot"]
         dX[IX_NU] = sig["nu_dot"]
         dX[IX_S] = sig["s_dot_applied"]
+        if self.baseline is not None:
+            n = self.n_thrust_states
+            if n:
+                tc = np.maximum(self.time_constant, 1e-9)
+                dX[IX_F:IX_F + n] = (sig["f_cmd"] - X[IX_F:IX_F + n]) / tc
+            dX[self.ix_xi] = sig["xi_dot"]
+            return dX
         if self.has_thrust_states:
             tc = np.maximum(self.time_constant, 1e-9)
             dX[IX_F:] = (sig["f_cmd"] - X[IX_F:]) / tc
@@ -128,6 +171,10 @@ class ClosedLoop:
                 sig["eta_dot"][2] - kappa * s_dot)
 
     def V1_and_rate(self, sig):
+        """``(V1, V1dot)``; NaN for the baseline, which has no Lyapunov function."""
+        if self.baseline is not None:
+            return float("nan"), float("nan")
         ctrl = self.controller
         V1 = ctrl.V1(sig["s1"], sig["y1"], sig["psi_f"], sig["z"])
-        return V1, ctrl.V1_rate(sig, self.error_rates(sig), sig["nu_dot"])
+        return V1, ctrl.V1_rate(sig, self.error_rates(sig), sig["nu_dot"],
+                                sig["s_dot_applied"])

@@ -80,22 +80,31 @@ class Controller:
             raise ValueError(f"unknown law {self.law!r}; expected one of {LAWS}")
         tau = np.einsum("ij,...j->...i", self.vessel.B_u, u)
         return dict(u=u, tau_cmd=tau, phi=phi, phi_dot=phi_dot, z=z, L=L, s_dot=s_dot,
-                    delta=delta, s1=s1, y1=y1, psi_f=psi_f, psi_c=psi_c, kappa=kappa, K=K)
+                    delta=delta, s1=s1, y1=y1, psi_f=psi_f, psi_c=psi_c, kappa=kappa,
+                    dkappa=dk, K=K)
 
     def V1(self, s1, y1, psi_f, z):
         """``V1 = V + mu z^T P z`` [m^2]."""
         return self.kin.V(s1, y1, psi_f) + self.mu * np.einsum("...i,ij,...j->...", z,
                                                                self.P, z)
 
-    def V1_rate(self, sig: dict, x_dot, nu_dot):
+    def V1_rate(self, sig: dict, x_dot, nu_dot, s_dot):
         """``dV1/dt`` along the actual motion: ``dV/dx x_dot + 2 mu z^T P (nu_dot - phi_dot)``.
 
-        ``x_dot`` is the tuple ``(s1_dot, y1_dot, psi_f_dot)`` of the real kinematics.
+        ``x_dot`` is the tuple ``(s1_dot, y1_dot, psi_f_dot)`` of the real kinematics (with
+        the current the controller does not know) and ``s_dot`` the target's actual speed;
+        ``phi_dot`` is recomputed along them, exactly, so this is the true derivative.
         """
+        from . import ad
+
         kin = self.kin
         s1, y1, psi_f, z = sig["s1"], sig["y1"], sig["psi_f"], sig["z"]
         e = psi_f - kin.delta(y1)
         dVdx = (s1, y1 - e * kin.ddelta_dy1(y1) / kin.gamma, e / kin.gamma)
         Vdot = dVdx[0] * x_dot[0] + dVdx[1] * x_dot[1] + dVdx[2] * x_dot[2]
-        zdot = nu_dot - sig["phi_dot"]
+        r = kin.yaw_rate(ad.Dual(s1, x_dot[0]), ad.Dual(y1, x_dot[1]),
+                         ad.Dual(psi_f, x_dot[2]), ad.Dual(sig["kappa"], sig["dkappa"] * s_dot))
+        phi_dot = np.zeros(np.shape(z))
+        phi_dot[..., 2] = r[0].der
+        zdot = nu_dot - phi_dot
         return Vdot + 2.0 * self.mu * np.einsum("...i,ij,...j->...", z, self.P, zdot)

@@ -12,18 +12,20 @@ from .lmi_grid import check_c2, check_c3, parameter_grid
 from .lyapunov import check_derivative, check_trajectory, performance
 
 
-def model_mismatch(spec, sim: dict) -> float:
-    """Largest ``|nu_dot_truth - nu_dot_model|`` on the run's samples [SI]."""
+def model_mismatch(spec, sim: dict, P: np.ndarray) -> float:
+    """Largest ``|P^1/2 (nu_dot_truth - nu_dot_model)|`` on the run's samples."""
     p = spec.simulation.plant
     if p.model != "truth":
         return 0.0
     ves = vessel_mod.from_spec(spec.vessel)
     tr = vessel_mod.truth_plant(ves, p.M_scale, p.D_scale, np.zeros(2))
+    w, U = np.linalg.eigh(P)
+    Ph = U @ np.diag(np.sqrt(w)) @ U.T
     worst = 0.0
     for nu, tau in zip(sim["nu"], sim["tau"]):
         a_true = tr.Minv @ (tau - tr.coriolis(nu) - tr.D @ nu)
         a_model = ves.Minv @ (tau - ves.D(nu[0]) @ nu)
-        worst = max(worst, float(np.linalg.norm(a_true - a_model)))
+        worst = max(worst, float(np.linalg.norm(Ph @ (a_true - a_model))))
     return worst
 
 
@@ -43,7 +45,7 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None) -> list[
         sim = dict(sim)
         sim["kappa"] = paths_mod.from_spec(spec.path).curvature(sim["s"])
         attrs = dict(sim_attrs or {})
-        attrs["model_mismatch_max"] = model_mismatch(spec, sim)
+        attrs["model_mismatch_max"] = model_mismatch(spec, sim, design.P)
         checks.append(check_trajectory(sim, attrs, design, spec, A_of_theta, grid))
         checks.append(check_derivative(sim, v.derivative_rtol))
         checks.append(performance(sim, attrs))

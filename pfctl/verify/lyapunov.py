@@ -1,16 +1,23 @@
 """Along-trajectory checks of ``V1`` and the performance of a run (docs/theory.md sec. 6).
 
 Certified case (feedforward law, nominal plant, no current): ``V1dot <= tol`` at every
-unsaturated sample. Otherwise the theory gives only a residual level ``V_res``:
+unsaturated sample inside the speed range. Otherwise the theory gives only a residual
+level. In the weighted norms ``X = |(s1, y1, e/sqrt(gamma))|`` and ``Z = |P^1/2 z|``,
+``V1 = X^2/2 + mu Z^2`` exactly and, on the region ``|y1| <= R``,
 
-    V1dot <= -b1 X^2 - lam Z^2 + a1 X Z + a0 Z + c1 X,   X = |x~|, Z = |z|
+    V1dot <= -b1(R) X^2 - lam Z^2 + a1 X Z + a0 Z + c1 X
 
-with ``lam = min_p lambda_min(Kz - mu (P F + F^T P))``; for the paper law
-``a1 = 2 mu g b2``, ``a0 = 2 mu g b3`` (``g = max_p |P F|``); model error adds
-``2 mu |P| d_max`` to ``a0`` (``d_max`` the largest acceleration mismatch on the run); a
-current ``V_c`` gives ``c1 = |V_c| sqrt(2 + (delta'_max/gamma)^2)``. ``V_res`` is the
-largest ``V1 <= c_x X^2 + mu lambda_max(P) Z^2`` on the set where that bound is >= 0; then
-``V1dot < 0`` must hold wherever ``V1 > V_res``, and ``|y1| <= sqrt(2 V_res)`` ultimately.
+with ``b1(R) = min(K1, K2, theta_a V_d/(R + eps))``,
+``lam = min_p lambda_min(P^-1/2 (Kz - mu (P F + F^T P)) P^-1/2)``; for the paper law
+``a1 = 2 mu g b2 max(1, sqrt(gamma))``, ``a0 = 2 mu g b3`` (``g = max_p |P^1/2 F|``); model
+error adds ``2 mu d_max`` to ``a0`` (``d_max`` the largest ``|P^1/2 (nu_dot_true -
+nu_dot_model)|`` on the run); a current ``V_c`` gives
+``c1 = |V_c| sqrt(2 + delta'_max^2/gamma)``. ``V_res(R)`` is the largest ``V1`` on the set
+where that bound is >= 0. Since ``V1 >= y1^2/2``, the level set ``V1 <= V_res(R)`` lies in
+``|y1| <= sqrt(2 V_res(R)) = R'``; if ``R' < R`` the argument repeats on the smaller region
+(nested regions, each with its larger ``b1``). Each sample is checked against the level of
+the smallest region that contains it: ``V1dot < 0`` must hold wherever ``V1`` exceeds it.
+Ultimately ``|y1| <= sqrt(2 V_res)`` for the last region.
 """
 
 from __future__ import annotations
@@ -94,41 +101,65 @@ def check_trajectory(sim: dict, sim_attrs: dict, design, spec, A_of_theta, grid)
                      + (f"; V1 jumps at {int(jumps.sum())} curvature joints"
                         if jumps.any() else ""),
                      {"tolerance": tol, **sat_info})
-    # bounded case
+    # bounded case: weighted norms X = |(s1, y1, e/sqrt(gamma))| (V = X^2/2) and
+    # Z = |P^1/2 z| (mu Z^2 = mu z^T P z), so that V1 = X^2/2 + mu Z^2 exactly.
     F = closed_loop_F(design, A_of_theta, grid)
     P, Kz, mu = design.P, design.Kz_law, float(at["mu"])
+    w, U = np.linalg.eigh(P)
+    Ph, Pmh = U @ np.diag(np.sqrt(w)) @ U.T, U @ np.diag(1 / np.sqrt(w)) @ U.T
     PF = P @ F
     Q = Kz - mu * (PF + np.swapaxes(PF, -1, -2))
-    lam = float(np.min(np.linalg.eigvalsh(0.5 * (Q + np.swapaxes(Q, -1, -2)))[:, 0]))
-    g = float(np.max(np.linalg.norm(PF, ord=2, axis=(1, 2))))
+    Qp = Pmh @ (0.5 * (Q + np.swapaxes(Q, -1, -2))) @ Pmh
+    lam = float(np.min(np.linalg.eigvalsh(Qp)[:, 0]))
+    g = spec.guidance
     a1 = a0 = 0.0
     if s_sim.law == "paper":
-        a1, a0 = 2 * mu * g * at["b2"], 2 * mu * g * at["b3"]
-    dmax = float(sim_attrs.get("model_mismatch_max", 0.0))
-    a0 += 2 * mu * float(np.linalg.norm(P, 2)) * dmax
-    gamma = spec.guidance.gamma
-    c1 = cur * np.sqrt(2 + (at["ddelta_max"] / gamma) ** 2)
-    cx = max(0.5, 0.5 / gamma)
-    cz = mu * float(np.linalg.eigvalsh(P)[-1])
-    Vres = residual_level(at["b1"], lam, a1, a0, c1, cx, cz)
+        gp = float(np.max(np.linalg.norm(Ph @ F, ord=2, axis=(1, 2))))
+        a1 = 2 * mu * gp * at["b2"] * max(1.0, np.sqrt(g.gamma))
+        a0 = 2 * mu * gp * at["b3"]
+    dP = float(sim_attrs.get("model_mismatch_max", 0.0))
+    a0 += 2 * mu * dP
+    c1 = cur * np.sqrt(2 + at["ddelta_max"] ** 2 / g.gamma)
+    Vd = float(np.hypot(g.u_d, g.v_d))
+
+    def vres(R):
+        b1w = min(g.K1, g.K2, g.theta_a * Vd / (R + g.eps))
+        return residual_level(b1w, lam, a1, a0, c1, 0.5, mu)
+
+    regions = [float(at["R_y"])]
+    levels = [vres(regions[0])]
+    while np.isfinite(levels[-1]) and len(regions) < 60:
+        R_next = float(np.sqrt(2 * levels[-1]))
+        if R_next >= regions[-1] * (1 - 1e-3):
+            break
+        regions.append(R_next)
+        levels.append(vres(R_next))
+    Vres = levels[-1]
     detail = {"V_res": Vres, "y1_ultimate_bound": float(np.sqrt(2 * Vres)),
-              "lambda_Q": lam, "a1": a1, "a0": a0, "c1": c1, "model_mismatch_max": dmax,
-              **sat_info}
-    if not np.isfinite(Vres):
+              "lambda_Q": lam, "a1": a1, "a0": a0, "c1": c1, "model_mismatch_max": dP,
+              "regions": regions, "levels": levels, **sat_info}
+    if not np.isfinite(levels[0]):
         return Check(name, FAIL, None, "-", "no residual level: the bound on V1dot is not "
                      f"negative at large errors (lambda_Q = {lam:.3g})", detail)
-    above = ok & (V1 > Vres)
+    ay = np.abs(sim["errors"][:, 1])
+    inside = ay <= regions[0]
+    R = np.asarray(regions)
+    k = np.array([np.flatnonzero(R >= a)[-1] if a <= R[0] else 0 for a in ay])
+    threshold = np.asarray(levels)[k]
+    above = ok & inside & (V1 > threshold)
+    detail["outside_region_samples"] = int((~inside).sum())
+    bound_txt = (f"ultimate |y1| <= {np.sqrt(2 * Vres):.3g} m (V_res = {Vres:.3g} m^2, "
+                 f"{len(regions)} nested regions)")
     if not above.any():
         return Check(name, BOUNDED, float(Vres), "-",
-                     f"V1 stays below V_res = {Vres:.3g} m^2; |y1| <= "
-                     f"{np.sqrt(2 * Vres):.3g} m ultimately (not asymptotic)", detail)
+                     f"V1 below the residual levels at every sample; {bound_txt}", detail)
     viol = V1dot[above] - tol
     j = int(np.argmax(viol))
     tj = float(t[above][j])
     status = BOUNDED if viol[j] < 0 else FAIL
     return Check(name, status, float(-V1dot[above][j] / scale), f"t={tj:.1f} s",
-                 f"V1dot < 0 where V1 > V_res = {Vres:.3g} m^2 ({int(above.sum())} samples); "
-                 f"ultimate |y1| <= {np.sqrt(2 * Vres):.3g} m", detail)
+                 f"V1dot < 0 where V1 > V_res ({int(above.sum())} samples); {bound_txt}",
+                 detail)
 
 
 def _curvature_jumps(sim: dict) -> np.ndarray:
@@ -157,7 +188,11 @@ def check_derivative(sim: dict, rtol: float) -> Check:
     chg = np.diff(sat.astype(int)) != 0
     edge[1:] |= chg
     edge[:-1] |= chg
+    # phi_dot jumps where the path curvature jumps and where y1 changes sign (delta has
+    # |y1| in it: its second derivative jumps), so V1dot does too: not differentiable there.
+    y1s = np.sign(sim["errors"][:, 1])
     kj = _curvature_jumps(sim)
+    kj[:-1] |= y1s[:-1] != y1s[1:]
     for shift in (0, 1, 2):  # the central difference spans two intervals
         edge[shift:] |= kj[: len(kj) - shift]
     edge[:-1] |= kj[1:]
