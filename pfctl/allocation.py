@@ -14,8 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import lsq_linear
-
 from .vessel import Thrusters
 
 REGULARIZATION = 1e-6
@@ -36,6 +34,8 @@ class Allocator:
         f = self.T_pinv @ tau
         if np.all(np.abs(f) <= fmax):
             return f
+        from scipy.optimize import lsq_linear  # only on the slow path: a costly import
+
         T = self.thrusters.T
         Wt = 1.0 / self.tau_max
         A = np.vstack([T * Wt[:, None], np.sqrt(REGULARIZATION) * np.diag(1.0 / fmax)])

@@ -15,7 +15,7 @@ With ``z = nu - phi`` (the paper prints ``z = y + phi``: sign slip), ``P`` from 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -39,10 +39,14 @@ class Controller:
     mu: float
     p_min: float
     p_max: float
+    Pinv: np.ndarray = field(init=False, repr=False)
+    Binv: np.ndarray = field(init=False, repr=False)
+    PinvKz: np.ndarray = field(init=False, repr=False)
 
-    @property
-    def Pinv(self) -> np.ndarray:
-        return np.linalg.inv(self.P)
+    def __post_init__(self):
+        object.__setattr__(self, "Pinv", np.linalg.inv(self.P))
+        object.__setattr__(self, "Binv", np.linalg.inv(self.vessel.B))
+        object.__setattr__(self, "PinvKz", self.Pinv @ self.Kz)
 
     def scheduling(self, u_meas):
         """The scheduling parameter: measured surge speed clipped to the range [m/s]."""
@@ -65,10 +69,8 @@ class Controller:
         z = nu - phi
         L = self.kin.coupling(s1, y1, psi_f)
         K = self.gain(nu[..., 0])
-        Pinv = self.Pinv
-        corr = np.einsum("ij,...j->...i", Pinv,
-                         np.einsum("ij,...j->...i", self.Kz, z) + L) / (2.0 * self.mu)
-        Binv = np.linalg.inv(self.vessel.B)
+        corr = (z @ self.PinvKz.T + L @ self.Pinv.T) / (2.0 * self.mu)
+        Binv = self.Binv
         if self.law == "feedforward":
             A = self.vessel.A(self.scheduling(nu[..., 0]))
             ff = phi_dot - np.einsum("...ij,...j->...i", A, phi) - corr

@@ -1,0 +1,155 @@
+"""An explicit Dormand-Prince 5(4) integrator with error control, events and sampling.
+
+Why our own and not ``scipy.integrate.solve_ivp``: importing ``scipy.integrate`` costs
+about a second on the target machines (it pulls in sparse linear algebra and special
+functions), longer than the whole simulation, and its per-step overhead is as large as
+the right-hand side of this 10-state loop. The method and the step control are the
+textbook ones (Dormand and Prince 1980; Hairer, Norsett and Wanner, *Solving ODEs I*,
+sec. II.4: error norm, step-size controller, initial step), checked against scipy's RK45
+in the tests. Output samples come from the cubic Hermite interpolant of each step (error
+O(h^4), well inside the step tolerance at the output rates used); events are located on it
+by bisection. Stiff problems (the paper's literal gains) still go to scipy's LSODA/Radau.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# Dormand-Prince 5(4) tableau.
+_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
+_A = [
+    [],
+    [1 / 5],
+    [3 / 40, 9 / 40],
+    [44 / 45, -56 / 15, 32 / 9],
+    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729],
+    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
+]
+_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
+# Difference between the 5th-order solution and the embedded 4th-order one (7 stages, FSAL).
+_E = np.array([71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40])
+
+
+@dataclass(frozen=True)
+class OdeResult:
+    t: np.ndarray
+    y: np.ndarray
+    """(n_samples, n_states)."""
+    t_events: list
+    nfev: int
+    nsteps: int
+    success: bool
+    message: str
+
+
+def _hermite(t0, y0, f0, t1, y1, f1, t):
+    h = t1 - t0
+    s = (t - t0) / h
+    h00 = (1 + 2 * s) * (1 - s) ** 2
+    h10 = s * (1 - s) ** 2
+    h01 = s * s * (3 - 2 * s)
+    h11 = s * s * (s - 1)
+    return h00 * y0 + h * h10 * f0 + h01 * y1 + h * h11 * f1
+
+
+def _norm(x):
+    return float(np.sqrt(np.mean(x * x)))
+
+
+def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1_000_000,
+           first_step=None) -> OdeResult:
+    """Integrate ``y' = fun(t, y)`` over ``t_span``; samples at ``t_eval``.
+
+    ``events``: functions ``g(t, y)``; the run stops where any goes from >= 0 to < 0
+    (all are terminal). Non-finite derivatives end the run with ``success=False``.
+    """
+    t0, tf = map(float, t_span)
+    y = np.asarray(y0, dtype=float).copy()
+    t_eval = np.asarray(t_eval, dtype=float)
+    out_t, out_y = [], []
+    k_out = 0
+    while k_out < len(t_eval) and t_eval[k_out] <= t0:
+        out_t.append(t_eval[k_out]); out_y.append(y.copy()); k_out += 1
+    f = fun(t0, y)
+    nfev = 1
+    g_prev = [g(t0, y) for g in events]
+    t_events = [[] for _ in events]
+    if first_step is None:  # Hairer et al., sec. II.4, initial step
+        scale = atol + np.abs(y) * rtol
+        d0, d1 = _norm(y / scale), _norm(f / scale)
+        h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+        y1 = y + h0 * f
+        f1 = fun(t0 + h0, y1)
+        nfev += 1
+        d2 = _norm((f1 - f) / scale) / h0
+        h1 = max(1e-6, h0 * 1e-3) if max(d1, d2) <= 1e-15 else (0.01 / max(d1, d2)) ** 0.2
+        h = min(100 * h0, h1)
+    else:
+        h = first_step
+    t = t0
+    nsteps = 0
+    message, success = "reached the end", True
+    k = np.empty((7, y.size))
+    while t < tf:
+        if nsteps >= max_steps:
+            message, success = f"too many steps ({max_steps})", False
+            break
+        h = min(h, tf - t)
+        if h < 1e-12 * max(1.0, abs(t)):
+            message, success = f"step size underflow at t = {t:.6g}", False
+            break
+        k[0] = f
+        for i in range(1, 6):
+            yi = y + h * (np.dot(_A[i], k[:i]))
+            k[i] = fun(t + _C[i] * h, yi)
+        y_new = y + h * np.dot(_B, k[:6])
+        f_new = fun(t + h, y_new)
+        k[6] = f_new
+        nfev += 6
+        if not (np.all(np.isfinite(y_new)) and np.all(np.isfinite(f_new))):
+            h *= 0.25
+            if h < 1e-9:
+                message, success = f"non-finite state at t = {t:.6g}", False
+                break
+            continue
+        err = h * np.dot(_E, k)
+        scale = atol + rtol * np.maximum(np.abs(y), np.abs(y_new))
+        en = _norm(err / scale)
+        if en > 1.0:
+            h *= max(0.2, 0.9 * en ** -0.2)
+            continue
+        t_new = t + h
+        nsteps += 1
+        # events on the interpolant
+        hit = None
+        for j, g in enumerate(events):
+            gv = g(t_new, y_new)
+            if g_prev[j] >= 0 > gv:
+                lo, hi = t, t_new
+                for _ in range(50):
+                    mid = 0.5 * (lo + hi)
+                    if g(mid, _hermite(t, y, f, t_new, y_new, f_new, mid)) >= 0:
+                        lo = mid
+                    else:
+                        hi = mid
+                if hit is None or hi < hit[0]:
+                    hit = (hi, j)
+            g_prev[j] = gv
+        t_stop = hit[0] if hit else t_new
+        while k_out < len(t_eval) and t_eval[k_out] <= t_stop + 1e-12:
+            te = t_eval[k_out]
+            out_t.append(te)
+            out_y.append(_hermite(t, y, f, t_new, y_new, f_new, te) if te < t_new else
+                         y_new.copy())
+            k_out += 1
+        if hit:
+            t_events[hit[1]].append(hit[0])
+            message = "event"
+            break
+        fac = min(10.0, 0.9 * en ** -0.2) if en > 0 else 10.0
+        t, y, f = t_new, y_new, f_new
+        h *= fac
+    return OdeResult(np.array(out_t), np.array(out_y).reshape(len(out_t), -1),
+                     [np.array(e) for e in t_events], nfev, nsteps, success, message)
