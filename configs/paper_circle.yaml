@@ -3,10 +3,11 @@
 #
 # How the gains were chosen (docs/theory.md sec. 7):
 # - u_d = 2 m/s keeps the model valid (U < 3 m/s) and closes 350 m in under 3 minutes.
-# - eps = 20 m with theta_a = 1 starts the approach angle near 73 deg and keeps the
-#   commanded turn rate within what a 76 m vessel can do (about 1 deg/s).
-# - gamma = 1e-4 1/m^2 weighs 1 rad of heading error like 100 m of cross-track error, so the
-#   coupling -gamma y1 V_d sigma stays below ~0.03 rad/s even at 350 m.
+# - eps = 20 m with theta_a = 1 starts the approach angle at asin(350/370) = 71 deg and
+#   keeps the commanded turn rate within what a 76 m vessel can do (about 1 deg/s).
+# - gamma = 1e-4 1/m^2 weighs 1 rad of heading error like 100 m of cross-track error: the
+#   coupling -gamma y1 V_d sigma is bounded by 0.07 rad/s at 350 m and the run asks at most
+#   0.011 rad/s of it.
 # - K2 = 0.03 1/s: heading-error time constant ~30 s, slower than the velocity loop.
 # - mu = 1e4 m^2 keeps the coupling force P^-1 L^T / (2 mu) within the thrusters.
 # - Kz = 0 (enough for the feedforward law: V1_dot = W - z^T (Kz - mu(PF + F^T P)) z < 0).

@@ -194,8 +194,10 @@ class TruthPlant:
         mxg = self.M_RB[1, 2]
         crb = np.array([-m * v * r - mxg * r * r, m * u * r, mxg * u * r])
         a11, a22, a23 = self.M_A[0, 0], self.M_A[1, 1], self.M_A[1, 2]
-        ca = np.array([(a22 * v + a23 * r) * r, -a11 * u * r,
-                       -(a22 * v + a23 * r) * u + a11 * u * v])
+        # C_A = [[0, 0, -(a22 v + a23 r)], [0, 0, a11 u], [a22 v + a23 r, -a11 u, 0]]
+        # with M_A's entries (Fossen 2011 eq. 6.51 writes it with X_udot = -a11, ...).
+        ca = np.array([-(a22 * v + a23 * r) * r, a11 * u * r,
+                       (a22 * v + a23 * r) * u - a11 * u * v])
         return crb + ca
 
 

@@ -66,3 +66,16 @@ def test_truth_plant_reduces_to_model_at_zero_speed():
     for _ in range(20):
         nu = rng.normal(size=3) * [2, 0.5, 0.02]
         assert abs(nu @ tr.coriolis(nu)) < 1e-6 * np.abs(tr.coriolis(nu)).sum() * 3
+
+
+def test_truth_coriolis_matches_total_inertia_form():
+    """C_RB + C_A from the split equals the 3-DOF form written with the total M
+    (Fossen 2011 eq. 6.43 plus 6.51): [-(M22 v + M23 r) r, M11 u r, (M22 v + M23 r) u - M11 u v]."""
+    v = vessel.supply_vessel()
+    tr = vessel.truth_plant(v, (1, 1, 1), (1, 1, 1), (0, 0))
+    M = tr.M
+    for nu in ([2.0, 0.3, 0.02], [-1.0, 0.5, -0.01], [0.5, -0.2, 0.05]):
+        u, vv, r = nu
+        expected = [-(M[1, 1] * vv + M[1, 2] * r) * r, M[0, 0] * u * r,
+                    (M[1, 1] * vv + M[1, 2] * r) * u - M[0, 0] * u * vv]
+        np.testing.assert_allclose(tr.coriolis(np.array(nu)), expected, rtol=1e-12)

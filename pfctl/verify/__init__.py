@@ -29,6 +29,25 @@ def model_mismatch(spec, sim: dict, P: np.ndarray) -> float:
     return worst
 
 
+def current_phi_dot_mismatch(spec, sim: dict, law: KinematicLaw, path) -> float:
+    """Largest ``|dr_d/dx . (R(psi_c)^T V_c, 0)|`` on the run: the part of the true
+    ``phi_dot`` the controller misses because it does not know the current [rad/s^2]."""
+    from .. import ad
+    from ..guidance import path_errors
+
+    c = spec.simulation.plant.current
+    if c.speed == 0:
+        return 0.0
+    Vc = c.speed * np.array([np.cos(c.direction), np.sin(c.direction)])
+    s1, y1, psi_f, psi_c, kappa = path_errors(sim["eta"], sim["s"], path)
+    cs, sn = np.cos(psi_c), np.sin(psi_c)
+    ds1 = cs * Vc[0] + sn * Vc[1]
+    dy1 = -sn * Vc[0] + cs * Vc[1]
+    r = law.yaw_rate(ad.Dual(s1, ds1), ad.Dual(y1, dy1), ad.Dual(psi_f, 0.0 * s1),
+                     ad.Dual(kappa, 0.0 * s1))[0]
+    return float(np.max(np.abs(r.der)))
+
+
 def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None) -> list[Check]:
     """Every check the files support. ``A_of_theta`` overrides the vessel model's A."""
     ves = vessel_mod.from_spec(spec.vessel)
@@ -46,6 +65,8 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None) -> list[
         sim["kappa"] = paths_mod.from_spec(spec.path).curvature(sim["s"])
         attrs = dict(sim_attrs or {})
         attrs["model_mismatch_max"] = model_mismatch(spec, sim, design.P)
+        attrs["current_phi_dot_max"] = current_phi_dot_mismatch(
+            spec, sim, law, paths_mod.from_spec(spec.path))
         checks.append(check_trajectory(sim, attrs, design, spec, A_of_theta, grid))
         checks.append(check_derivative(sim, v.derivative_rtol))
         checks.append(performance(sim, attrs))

@@ -27,17 +27,36 @@ import numpy as np
 from .checks import BOUNDED, FAIL, PASS, Check
 
 
-def residual_level(b1, lam, a1, a0, c1, cx, cz, n=4001) -> float:
-    """``V_res`` by rays in the (X, Z) quadrant; inf when the bound is not negative
-    definite at large ``(X, Z)``."""
-    th = np.linspace(0.0, np.pi / 2, n)
-    c, s = np.cos(th), np.sin(th)
-    q = b1 * c**2 + lam * s**2 - a1 * c * s
-    lin = a0 * s + c1 * c
-    if np.any(q <= 0):
+def residual_level(b1, lam, a1, a0, c1, cx, cz, n=20001) -> float:
+    """Largest ``V1 = cx X^2 + cz Z^2`` where ``-b1 X^2 - lam Z^2 + a1 X Z + a0 Z + c1 X >= 0``
+    (``X, Z >= 0``); inf when the quadratic part is not negative definite.
+
+    Rays are cast in the rescaled plane ``(sqrt(b1) X, sqrt(lam) Z)``, where the quadratic
+    part is round, then the best ray is refined by golden section, so that a peak between
+    rays (``b1 << lam``) is not missed.
+    """
+    if b1 <= 0 or lam <= 0 or a1 >= 2 * np.sqrt(b1 * lam):
         return float("inf")
-    rho = np.maximum(lin, 0.0) / q
-    return float(np.max(rho**2 * (cx * c**2 + cz * s**2)))
+    sb, sl = np.sqrt(b1), np.sqrt(lam)
+
+    def level(th):
+        c, s = np.cos(th), np.sin(th)
+        q = 1.0 - a1 * c * s / (sb * sl)
+        rho = np.maximum(a0 * s / sl + c1 * c / sb, 0.0) / q
+        return rho**2 * (cx * c**2 / b1 + cz * s**2 / lam)
+
+    th = np.linspace(0.0, np.pi / 2, n)
+    vals = level(th)
+    j = int(np.argmax(vals))
+    lo, hi = th[max(j - 1, 0)], th[min(j + 1, n - 1)]
+    for _ in range(80):
+        a = hi - 0.618033988749895 * (hi - lo)
+        b = lo + 0.618033988749895 * (hi - lo)
+        if level(a) > level(b):
+            hi = b
+        else:
+            lo = a
+    return float(max(vals[j], level(0.5 * (lo + hi))))
 
 
 def intervals(mask: np.ndarray, t: np.ndarray) -> list[tuple[float, float]]:
@@ -118,7 +137,10 @@ def check_trajectory(sim: dict, sim_attrs: dict, design, spec, A_of_theta, grid)
         a1 = 2 * mu * gp * at["b2"] * max(1.0, np.sqrt(g.gamma))
         a0 = 2 * mu * gp * at["b3"]
     dP = float(sim_attrs.get("model_mismatch_max", 0.0))
-    a0 += 2 * mu * dP
+    # The controller's phi_dot ignores the current: the true one differs by the derivative
+    # of r_d along the current seen in the path frame (largest on the run).
+    dphi = float(sim_attrs.get("current_phi_dot_max", 0.0))
+    a0 += 2 * mu * (dP + float(np.linalg.norm(Ph[:, 2])) * dphi)
     c1 = cur * np.sqrt(2 + at["ddelta_max"] ** 2 / g.gamma)
     Vd = float(np.hypot(g.u_d, g.v_d))
 
@@ -137,6 +159,7 @@ def check_trajectory(sim: dict, sim_attrs: dict, design, spec, A_of_theta, grid)
     Vres = levels[-1]
     detail = {"V_res": Vres, "y1_ultimate_bound": float(np.sqrt(2 * Vres)),
               "lambda_Q": lam, "a1": a1, "a0": a0, "c1": c1, "model_mismatch_max": dP,
+              "current_phi_dot_max": dphi,
               "regions": regions, "levels": levels, **sat_info}
     if not np.isfinite(levels[0]):
         return Check(name, FAIL, None, "-", "no residual level: the bound on V1dot is not "
