@@ -56,49 +56,55 @@ def test_literal_paper_not_certified(tmp_path):
     assert status_of(report, "performance") == "fail"  # diverged
 
 
-def mutate(src_run, dst, fn):
+def mutate(src_run, dst, changes):
+    """A design as a faulty tool would write it: altered arrays, a valid file."""
+    import dataclasses
+
+    from pfctl.io.hdf5 import write_design
+
     shutil.copytree(src_run, dst)
-    with h5py.File(dst / "design.h5", "r+") as f:
-        fn(f["design"])
+    d, text = read_design(dst / "design.h5")
+    write_design(dst / "design.h5", dataclasses.replace(d, **changes(d)), text)
     (dst / "sim.h5").unlink()  # the design changed: its simulation no longer matches
     return dst
 
 
 def test_flipped_gains_fail_c2(circle_run, tmp_path):
-    def flip(g):
-        g["W"][...] = -g["W"][...]
-        g["K"][...] = -g["K"][...]
-    run = mutate(circle_run, tmp_path / "flip", flip)
+    run = mutate(circle_run, tmp_path / "flip", changes=lambda d: {"W": -d.W, "K": -d.K})
     res = RUNNER.invoke(app, ["verify", str(run)])
     assert res.exit_code == 1
     assert status_of(workflows.verify(run)[1], "C.2") == "fail"
 
 
 def test_P_not_positive_definite_fails_c2(circle_run, tmp_path):
-    def neg(g):
-        g["P"][...] = -g["P"][...]
-    run = mutate(circle_run, tmp_path / "negP", neg)
+    run = mutate(circle_run, tmp_path / "negP", changes=lambda d: {"P": -d.P})
     _, report = workflows.verify(run)
     chk = next(c for c in report["checks"] if c["name"].startswith("C.2"))
     assert chk["status"] == "fail" and "positive definite" in chk["summary"]
 
 
 def test_swapped_vertex_gains_fail_c2(circle_run, tmp_path):
-    def swap(g):
-        W = g["W"][...]
-        g["W"][...] = W[::-1]
-    run = mutate(circle_run, tmp_path / "swap", swap)
+    run = mutate(circle_run, tmp_path / "swap", changes=lambda d: {"W": d.W[::-1].copy()})
     _, report = workflows.verify(run)
     assert status_of(report, "C.2") == "fail"
 
 
 def test_swapped_vertices_refused_as_mismatch(circle_run, tmp_path):
-    def swap(g):
-        g["vertices"][...] = g["vertices"][...][::-1]
-    run = mutate(circle_run, tmp_path / "swapv", swap)
+    run = mutate(circle_run, tmp_path / "swapv",
+                 changes=lambda d: {"vertices": d.vertices[::-1].copy()})
     res = RUNNER.invoke(app, ["verify", str(run)])
     assert res.exit_code == 2
     assert "does not match its spec" in res.output
+
+
+def test_edited_file_is_refused(circle_run, tmp_path):
+    """Editing a dataset in place breaks the file's seal: bad input, exit 2."""
+    run = tmp_path / "edited"
+    shutil.copytree(circle_run, run)
+    with h5py.File(run / "design.h5", "r+") as f:
+        f["design"]["K"][...] = -f["design"]["K"][...]
+    res = RUNNER.invoke(app, ["verify", str(run)])
+    assert res.exit_code == 2
 
 
 def test_design_for_another_spec_is_refused(circle_run, tmp_path):
@@ -162,3 +168,13 @@ def test_verify_json_output(circle_run):
     assert report["overall"] == "pass"
     names = [c["name"] for c in report["checks"]]
     assert names[:2] == ["C.2 vertex LMI on grid", "C.3 Kz Schur LMI on grid"]
+
+
+def test_derivative_check_catches_a_wrong_rate(circle_run):
+    from pfctl.io.hdf5 import read_sim
+    from pfctl.verify.lyapunov import check_derivative
+
+    sim, _ = read_sim(circle_run / "sim.h5")
+    assert check_derivative(sim, 2e-2).status == "pass"
+    bad = dict(sim, V1dot=1.1 * sim["V1dot"])  # a 10 % error in the recorded rate
+    assert check_derivative(bad, 2e-2).status == "fail"

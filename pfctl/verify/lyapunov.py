@@ -221,9 +221,12 @@ def check_derivative(sim: dict, rtol: float) -> Check:
     edge[:-1] |= kj[1:]
     use = ~(jump | edge)
     use[[0, -1]] = False
-    scale = np.abs(V1dot) + np.abs(num)
+    # Relative to the local size of V1dot (a window of +-5 samples), so that a zero
+    # crossing of V1dot does not count as a large relative error.
     ref = float(np.max(np.abs(V1dot[use]))) if use.any() else 1.0
-    err = np.abs(num - V1dot) / np.maximum(scale, 1e-3 * ref)
+    pad = np.pad(np.abs(V1dot), 5, mode="edge")
+    local = np.max(np.lib.stride_tricks.sliding_window_view(pad, 11), axis=1)
+    err = np.abs(num - V1dot) / np.maximum(local, 1e-6 * ref)
     err[~use] = 0.0
     j = int(np.argmax(err))
     ok = err[j] <= rtol
