@@ -179,6 +179,42 @@ def init(
     _say(f"wrote {target}")
 
 
+@app.command()
+def sweep(
+    study: Path = typer.Argument(..., help="Study YAML, e.g. configs/sweep_small.yaml"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o",
+                                       help="Output directory (default results/<study stem>)"),
+    workers: Optional[int] = typer.Option(
+        None, "--workers", "-j", min=1,
+        help="Local worker processes (default: all cores; not used with --scheduler)"),
+    scheduler: Optional[str] = typer.Option(
+        None, "--scheduler", help="Run on an existing Dask cluster, e.g. tcp://host:8786"),
+):
+    """Run a batch study (grid and/or Monte Carlo); write DIR/table.csv, table.h5, plots.
+
+    Each scenario is designed (cached in DIR/designs/), simulated and verified; finished
+    scenarios are kept in DIR/scenarios/, so a rerun does only what is missing; a failed
+    scenario is a row with its reason.
+
+    Example: pfctl sweep configs/sweep_mc.yaml --out results/mc --workers 2
+    """
+    import os
+
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")  # before numpy loads: BLAS threads only contend
+    from . import sweep as sweep_mod
+
+    s = _run(lambda: sweep_mod.run_study(study, out, workers=workers, scheduler=scheduler,
+                                         progress=not _state["quiet"]))
+    counts = ", ".join(f"{v} {k}" for k, v in sorted(s["status_counts"].items()))
+    _say(f"sweep: {s['scenarios']} scenarios ({s['run']} run, {s['already_done']} already "
+         f"done): {counts}")
+    _say(f"  designs      {s['designs_solved']} solved, {s['designs_cached']} cached")
+    _say(f"  wall_time    {s['wall_time']:.1f} s ({s['scenarios_per_second']:.1f} scenarios/s)")
+    for f in s["files"]:
+        _say(f"  wrote {f}")
+
+
 def main():
     """Console-script entry point."""
     app()

@@ -1,7 +1,8 @@
 """Integrate the closed loop (scipy, error-controlled) into one :class:`Trajectory`.
 
-Method ``auto``: explicit RK45 for the feedforward law (physical gains are not stiff),
-LSODA (switches to BDF when stiff) for the paper's law. Divergence (|y1| or |nu| beyond
+Method ``auto``: explicit Dormand-Prince 5(4) (:mod:`pfctl.ode`) for the feedforward law
+(physical gains are not stiff), scipy's LSODA (switches to BDF when stiff) for the paper's
+law. Divergence (|y1| or |nu| beyond
 the spec's limits, or a non-finite state) ends the run with a report and the partial
 trajectory. On open paths the run ends when the target reaches the end of the path.
 """
@@ -12,13 +13,13 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from . import paths as paths_mod, vessel as vessel_mod
 from .allocation import Allocator
 from .closedloop import IX_NU, IX_S, ClosedLoop
 from .control import Controller
 from .guidance import KinematicLaw, path_errors
+from .ode import dopri5
 from .spec import Spec
 
 SIGNALS = ("t", "eta", "nu", "s", "path_xy", "path_heading", "errors", "delta", "r_c",
@@ -57,8 +58,14 @@ def build_loop(spec: Spec, design) -> ClosedLoop:
         alloc = Allocator(ves.thrusters, ves.tau_max)
         if np.any(ves.thrusters.time_constant > 0):
             tc = ves.thrusters.time_constant
+    baseline = None
+    if sim.controller == "ilos_pid":
+        from .baseline import BaselineController
+
+        baseline = BaselineController.from_spec(sim.baseline, spec.guidance.u_d, ves)
     return ClosedLoop(controller=ctrl, path=path, vessel=ves, truth=truth, allocator=alloc,
-                      limit=sim.allocation, current=current, time_constant=tc)
+                      limit=sim.allocation, current=current, time_constant=tc,
+                      baseline=baseline)
 
 
 def _events(loop: ClosedLoop, spec: Spec):
@@ -89,7 +96,7 @@ def pick_method(spec: Spec) -> str:
     m = spec.simulation.method
     if m != "auto":
         return m
-    return "RK45" if spec.simulation.law == "feedforward" else "LSODA"
+    return "DOPRI5" if spec.simulation.law == "feedforward" else "LSODA"
 
 
 def integrate(loop: ClosedLoop, spec: Spec):
@@ -103,8 +110,14 @@ def integrate(loop: ClosedLoop, spec: Spec):
     evs = _events(loop, spec)
     t0 = time.perf_counter()
     with np.errstate(all="ignore"):
-        sol = solve_ivp(loop.rhs, (0.0, t_eval[-1]), X0, method=method, t_eval=t_eval,
-                        rtol=sim.rtol, atol=sim.atol, events=evs, dense_output=False)
+        if method == "DOPRI5":
+            sol = dopri5(loop.rhs, (0.0, t_eval[-1]), X0, t_eval, rtol=sim.rtol,
+                         atol=sim.atol, events=evs)
+        else:
+            from scipy.integrate import solve_ivp  # ~1 s to import: only when asked for
+
+            sol = solve_ivp(loop.rhs, (0.0, t_eval[-1]), X0, method=method, t_eval=t_eval,
+                            rtol=sim.rtol, atol=sim.atol, events=evs, dense_output=False)
     wall = time.perf_counter() - t0
     names = ["cross_track_limit", "speed_limit", "non_finite", "path_end"]
     status, message = "completed", "reached t_final"
@@ -122,7 +135,7 @@ def integrate(loop: ClosedLoop, spec: Spec):
             break
     if not sol.success and status == "completed":
         status, message = "diverged", f"integrator failed at t = {t_end:.2f} s: {sol.message}"
-    X = sol.y.T
+    X = sol.y if method == "DOPRI5" else sol.y.T
     keep = np.all(np.isfinite(X), axis=1)
     stats = dict(method=method, nfev=int(sol.nfev), njev=int(getattr(sol, "njev", 0) or 0),
                  nlu=int(getattr(sol, "nlu", 0) or 0), wall_time=wall,
@@ -179,4 +192,6 @@ def simulate(spec: Spec, design) -> Trajectory:
                  thrust_max=(loop.allocator.thrusters.f_max.tolist()
                              if loop.allocator is not None else []),
                  **{f"integrator_{k}": v for k, v in stats.items()})
+    if sim.controller != "kaminer":  # kaminer output unchanged; V1, V1dot are NaN here
+        attrs["controller"] = sim.controller
     return Trajectory(data, attrs)

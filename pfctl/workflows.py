@@ -133,7 +133,9 @@ def simulate(target=None, plot=True) -> dict:
     data = traj.data
     y1 = np.abs(data["errors"][:, 1])
     return {"run": str(run), "status": traj.attrs["status"], "message": traj.attrs["message"],
-            "law": spec.simulation.law, "plant": spec.simulation.plant.model,
+            "law": (spec.simulation.law if spec.simulation.controller == "kaminer"
+                    else spec.simulation.controller),
+            "plant": spec.simulation.plant.model,
             "t_end": float(data["t"][-1]), "final_abs_y1": float(y1[-1]),
             "max_abs_y1": float(y1.max()),
             "peak_force_over_capacity": float(np.max(np.abs(data["tau"]) /

@@ -198,8 +198,12 @@ def check_derivative(sim: dict, rtol: float) -> Check:
     """Recorded ``V1dot`` against a numerical derivative of the recorded ``V1``."""
     name = "V1dot vs numerical derivative"
     t, V1, V1dot = sim["t"], sim["V1"], sim["V1dot"]
+    if not (np.all(np.isfinite(V1)) and np.all(np.isfinite(V1dot))):
+        return Check(name, FAIL, None, "-", "no Lyapunov function recorded (no certificate "
+                     "to check)", {})
     if len(t) < 5:
-        return Check(name, FAIL, None, "-", "too few samples", {})
+        return Check(name, FAIL, None, "-", f"too few samples ({len(t)}) to differentiate",
+                     {})
     num = np.gradient(V1, t, edge_order=2)
     psi = sim["errors"][:, 2]
     sat = sim["saturated"].astype(bool)
