@@ -103,6 +103,17 @@ class BatchLoop:
                          a23=np.array([p.M_A[1, 2] for p in plants]))
         return cls(base, cur, truth)
 
+    @classmethod
+    def from_loop(cls, loop: ClosedLoop) -> "BatchLoop":
+        """The batch of one: ``loop`` itself, with its plant as arrays of one row."""
+        truth = None
+        if loop.truth is not None:
+            p = loop.truth
+            truth = dict(Minv=p.Minv[None], D=p.D[None], m=np.array([p.M_RB[0, 0]]),
+                         mxg=np.array([p.M_RB[1, 2]]), a11=np.array([p.M_A[0, 0]]),
+                         a22=np.array([p.M_A[1, 1]]), a23=np.array([p.M_A[1, 2]]))
+        return cls(loop, np.asarray(loop.current, float)[None], truth)
+
     @property
     def n(self) -> int:
         return self.current.shape[0]

@@ -180,11 +180,19 @@ def record(loop: ClosedLoop, t, X) -> dict:
     return data
 
 
+def record_vectorized(loop: ClosedLoop, t, X) -> dict:
+    """:func:`record` in one vectorized pass over the samples (same signals, to round-off;
+    tested against :func:`record`)."""
+    from .batch import BatchLoop, record_batch
+
+    return record_batch(BatchLoop.from_loop(loop), [(t, X)])[0]
+
+
 def simulate(spec: Spec, design) -> Trajectory:
     """Build the loop, integrate it and record every signal."""
     loop = build_loop(spec, design)
     t, X, status, message, stats = integrate(loop, spec)
-    data = record(loop, t, X)
+    data = record_vectorized(loop, t, X)
     sim = spec.simulation
     attrs = dict(law=sim.law, plant=sim.plant.model, status=status, message=message,
                  t_final=sim.t_final, output_rate=sim.output_rate,

@@ -186,3 +186,15 @@ def test_closest_point():
     c = paths.circle((0, 0), 300.0, "cw")
     s = c.closest(np.array([-650.0, 0.0]))
     np.testing.assert_allclose(c.point(s), [-300.0, 0.0], atol=1e-4)
+
+
+def test_vectorized_record_matches_per_sample_record(circle_run):
+    from pfctl.simulate import integrate, record, record_vectorized
+
+    spec, d, _ = circle_run
+    loop = build_loop(spec, d)
+    t, X, *_ = integrate(loop, spec)
+    ref, fast = record(loop, t, X), record_vectorized(loop, t, X)
+    assert ref.keys() == fast.keys()
+    for k in ref:
+        np.testing.assert_allclose(fast[k], ref[k], rtol=1e-12, atol=1e-9, err_msg=k)
