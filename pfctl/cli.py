@@ -102,6 +102,9 @@ def design(
     _say("design: certified (rechecked in SI)")
     for k in keys:
         _say(f"  {k:<12} {_fmt(summary[k])}")
+    if _state["verbose"]:
+        for v, a in zip(summary["vertices"], summary["decay_per_vertex"]):
+            _say(f"  vertex {v}: certified decay {a:.6g} 1/s")
 
 
 @app.command()

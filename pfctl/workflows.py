@@ -58,7 +58,7 @@ def design_summary(d, target) -> dict:
         "P_condition": float(np.linalg.cond(d.P)),
         "K_norm_max": float(np.max(np.linalg.norm(d.K, 2, axis=(1, 2)))),
         "Kz_trace": float(np.trace(d.Kz)), "kz_mode": a["kz_mode"],
-        "vertices": d.vertices.tolist(),
+        "vertices": d.vertices.tolist(), "decay_per_vertex": a["decay_per_vertex"],
     }
 
 
