@@ -17,6 +17,10 @@ class PfctlError(Exception):
 
     exit_code = EXIT_NUMERICAL
 
+    def __str__(self) -> str:
+        # one line, always: a newline in a file name or key must not split the message
+        return super().__str__().replace("\r", "\\r").replace("\n", "\\n")
+
 
 class InputError(PfctlError):
     """Bad input: a file that is missing, malformed, foreign or inconsistent."""
@@ -30,6 +34,8 @@ class SpecError(InputError):
     def __init__(self, path: str, message: str, source: str | None = None):
         self.path = path
         self.source = source
+        self.message = message
+        """The bare message, without source and key path (for re-raising with a source)."""
         where = f"{source}: " if source else ""
         key = f"{path}: " if path else ""
         super().__init__(f"{where}{key}{message}")

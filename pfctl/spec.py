@@ -40,6 +40,13 @@ def _finite_matrix(value, name: str, shape=(3, 3)) -> np.ndarray:
     return a
 
 
+def _normalized(a: np.ndarray) -> np.ndarray:
+    """``a`` divided by its largest magnitude (so that huge entries cannot overflow the
+    rank and eigenvalue checks); all-zero stays zero."""
+    scale = float(np.abs(a).max()) if a.size else 0.0
+    return a / scale if scale > 0 else a
+
+
 # --------------------------------------------------------------------------- vessel
 class ThrusterTable(_Frozen):
     """Thruster layout: ``tau = T f``, ``f_i = K_i |n_i| n_i`` [N], ``|n_i| <= n_max_i``."""
@@ -62,7 +69,7 @@ class ThrusterTable(_Frozen):
             raise ValueError(f"K and n_max_rpm must have one entry per thruster ({n})")
         if self.time_constant is not None and len(self.time_constant) != n:
             raise ValueError(f"time_constant must have one entry per thruster ({n})")
-        if np.linalg.matrix_rank(np.asarray(self.T, float)) < 3:
+        if n == 0 or np.linalg.matrix_rank(_normalized(np.asarray(self.T, float))) < 3:
             raise ValueError("T must have rank 3 (the vessel must be fully actuated)")
         return self
 
@@ -127,13 +134,13 @@ class VesselSpec(_Frozen):
                     f"{', '.join(given)} given for the built-in supply vessel; "
                     "set model: custom to use your own matrices")
         if self.M is not None:
-            M = _finite_matrix(self.M, "M")
-            if not np.allclose(M, M.T, rtol=1e-9, atol=1e-12 * np.abs(M).max()):
+            M = _normalized(_finite_matrix(self.M, "M"))
+            if not np.allclose(M, M.T, rtol=1e-9, atol=1e-12):
                 raise ValueError("M must be symmetric")
             if np.linalg.eigvalsh(0.5 * (M + M.T)).min() <= 0:
                 raise ValueError("M must be positive definite")
         if self.B_u is not None:
-            B = _finite_matrix(self.B_u, "B_u")
+            B = _normalized(_finite_matrix(self.B_u, "B_u"))
             if np.linalg.matrix_rank(B) < 3:
                 raise ValueError("B_u must be invertible (rank 3)")
         if self.tau_max is not None and min(self.tau_max) <= 0:
@@ -189,6 +196,10 @@ class WaypointPath(_Frozen):
     def _enough(cls, v):
         if len(v) < 2:
             raise ValueError("need at least 2 waypoints")
+        for i in range(1, len(v)):
+            if tuple(v[i]) == tuple(v[i - 1]):
+                raise ValueError(f"consecutive waypoints must be distinct "
+                                 f"(points {i - 1} and {i} are both {list(v[i])})")
         return v
 
 
@@ -272,7 +283,8 @@ class DesignSpec(_Frozen):
     """Absolute tolerance of the bisection on alpha [1/s]."""
     input_bound: InputBound = InputBound()
     mu: PosFloat = 1.0
-    """Weight of the velocity error in V1 = V + mu z^T P z [s^2]; 1 is the paper."""
+    """Weight of the velocity error in V1 = V + mu z^T P z [m^2] (P is normalized so that
+    z^T P z <= 1 on the velocity-error box); 1 is the paper."""
     kz: KzSpec = KzSpec()
     R_y: PosFloat = 1000.0
     """Cross-track region of C.1 [m]: W <= -b1 |x|^2 holds for |y1| <= R_y."""
@@ -351,8 +363,9 @@ class SimulationSpec(_Frozen):
     plant: PlantSpec = PlantSpec()
     allocation: bool = True
     """Allocate tau to the thrusters within their limits (else apply tau_cmd)."""
-    method: Literal["auto", "RK45", "DOP853", "LSODA", "Radau", "BDF"] = "auto"
-    """``auto``: RK45, switching to LSODA for stiff (paper) gains."""
+    method: Literal["auto", "DOPRI5", "RK45", "DOP853", "LSODA", "Radau", "BDF"] = "auto"
+    """``auto``: DOPRI5 (pfctl.ode) for the feedforward law, LSODA for the stiff paper law;
+    the others are scipy's solve_ivp methods."""
     rtol: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)] = 1e-6
     atol: PosFloat = 1e-8
     max_cross_track: PosFloat = 1e4
@@ -366,7 +379,8 @@ class VerifySpec(_Frozen):
     """Grid points per scheduled parameter for C.2 and C.3."""
     samples: Annotated[int, Field(ge=10, le=10_000_000)] = 20000
     """Random states for C.1 and the identity V_dot = W + L z."""
-    seed: int = 0
+    seed: Annotated[int, Field(ge=0)] = 0
+    """Seed of the random samples (numpy ``default_rng``: a non-negative integer)."""
     rtol: PosFloat = 1e-6
     """Relative tolerance on V1dot <= 0 along the trajectory (of the largest term)."""
     derivative_rtol: PosFloat = 2e-2

@@ -9,15 +9,19 @@ Layouts are contracts other tools read:
   delta, r_c, tau_cmd, tau, thrust, V1, V1dot`` (+ ``thrust_cmd, phi, z, saturated``) and
   attributes (law, plant, ``spec_sha256``, ``design_sha256``, integrator statistics).
 
+Both are sealed: a 512-byte HDF5 user block holds the sha256 of the rest of the file
+(:func:`seal_file`), so truncation, bit flips and later edits are refused before HDF5 parses.
 Every reader turns a missing, truncated or foreign file into one :class:`InputError` line.
 """
 
 from __future__ import annotations
 
+import glob
 import hashlib
 import json
 import os
 import tempfile
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -45,24 +49,89 @@ def sha256_file(path: str | Path) -> str:
     return h.hexdigest()
 
 
+def _new_file_mode(target: Path) -> int:
+    """Permission bits for a new output: the old file's, else 0o666 minus the umask
+    (``mkstemp`` alone would leave every output readable by its owner only)."""
+    try:
+        return target.stat().st_mode & 0o777
+    except OSError:
+        pass
+    umask = None
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                umask = int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    if umask is None:
+        umask = os.umask(0o022)
+        os.umask(umask)
+    return 0o666 & ~umask
+
+
 @contextmanager
 def atomic_path(target: str | Path):
-    """Yield a temporary path beside ``target``; rename it into place on success only."""
+    """Yield a temporary path beside ``target``; rename it into place on success only.
+
+    An exception (or KeyboardInterrupt) inside the block removes the temporary file and
+    leaves a previous ``target`` untouched. A folder that cannot be created or written is
+    an :class:`InputError`.
+    """
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
+                                   dir=target.parent)
+    except OSError as exc:
+        raise InputError(f"{target}: cannot write here ({exc.strerror or exc})") from None
+    try:
+        os.fchmod(fd, _new_file_mode(target))
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
     try:
         yield Path(tmp)
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
-        os.replace(tmp, target)
+        try:
+            os.replace(tmp, target)
+        except OSError as exc:  # e.g. the target is a directory
+            raise InputError(f"{target}: cannot write here ({exc.strerror or exc})") from None
     except BaseException:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
         raise
+    try:  # make the rename itself durable
+        dfd = os.open(target.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:
+        pass
+    _remove_stale_temps(target)
+
+
+STALE_TEMP_SECONDS = 3600.0
+"""A temporary file untouched this long was orphaned by a killed writer (SIGKILL, power)."""
+
+
+def _remove_stale_temps(target: Path) -> None:
+    """Best effort: delete ``.<name>.*.tmp`` siblings of ``target`` left by killed writers.
+    Fresh ones may belong to a concurrent writer and are kept."""
+    now = time.time()
+    try:
+        for p in target.parent.glob(f".{glob.escape(target.name)}.*.tmp"):
+            try:
+                if now - p.stat().st_mtime > STALE_TEMP_SECONDS:
+                    p.unlink()
+            except OSError:
+                pass
+    except OSError:
+        pass
 
 
 def write_text_atomic(target: str | Path, text: str) -> None:
@@ -91,12 +160,69 @@ def _read_attr(v):
     return v
 
 
+# A corrupted HDF5 file can send the HDF5 library into an endless loop (observed: 64 zeroed
+# bytes in the attribute heap of a design.h5 hang ``g.attrs[k]``), and bit flips in data
+# regions go unnoticed. So pfctl files carry a seal: a standard HDF5 user block (ignored by
+# every HDF5 reader) holding the sha256 of the rest of the file, checked before HDF5 parses.
+USERBLOCK = 512
+SEAL_MAGIC = b"pfctl-sha256:"
+_HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def _digest_after_userblock(fh) -> str:
+    h = hashlib.sha256()
+    fh.seek(USERBLOCK)
+    for chunk in iter(lambda: fh.read(1 << 20), b""):
+        h.update(chunk)
+    return h.hexdigest()
+
+
+def seal_file(path: str | Path) -> None:
+    """Write the seal (sha256 of everything after the user block) into the user block of
+    an HDF5 file created with ``userblock_size=USERBLOCK``."""
+    with open(path, "r+b") as fh:
+        head = fh.read(USERBLOCK + len(_HDF5_SIGNATURE))
+        if head[USERBLOCK:] != _HDF5_SIGNATURE:
+            raise ValueError(f"{path}: no {USERBLOCK}-byte HDF5 user block to seal")
+        header = _seal_header(_digest_after_userblock(fh))
+        fh.seek(0)
+        fh.write(header)
+
+
+def _seal_header(digest: str) -> bytes:
+    return (SEAL_MAGIC + digest.encode() + b"\n").ljust(USERBLOCK, b"\0")
+
+
+def check_seal(path: str | Path, what: str) -> bool:
+    """Verify the seal of a pfctl HDF5 file before HDF5 parses it.
+
+    Returns True for a sealed file that checks, False for a file without a user block (a
+    foreign or hand-made HDF5 file: left to the structural checks); raises InputError for a
+    truncated, corrupted or altered pfctl file.
+    """
+    p = Path(path)
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(USERBLOCK + len(_HDF5_SIGNATURE))
+            if head.startswith(SEAL_MAGIC):
+                if _seal_header(_digest_after_userblock(fh)) == head[:USERBLOCK]:
+                    return True
+                raise InputError(f"{p}: truncated, corrupted or altered {what} (checksum "
+                                 "mismatch); write it again with pfctl")
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    if head[USERBLOCK:] == _HDF5_SIGNATURE and not head.startswith(_HDF5_SIGNATURE):
+        raise InputError(f"{p}: damaged or unknown {USERBLOCK}-byte header; not a {what} "
+                         "as pfctl writes it")
+    return False
+
+
 def write_group(target, group: str, fmt: str, datasets: dict, attrs: dict) -> None:
-    """Write one group of datasets and attributes atomically."""
+    """Write one group of datasets and attributes atomically, sealed (see seal_file)."""
     import h5py
 
     with atomic_path(target) as tmp:
-        with h5py.File(tmp, "w") as f:
+        with h5py.File(tmp, "w", userblock_size=USERBLOCK) as f:
             g = f.create_group(group)
             for k, v in datasets.items():
                 g.create_dataset(k, data=np.asarray(v))
@@ -104,6 +230,11 @@ def write_group(target, group: str, fmt: str, datasets: dict, attrs: dict) -> No
                 g.attrs[k] = _attr_value(v)
             g.attrs["format"] = fmt
             g.attrs["pfctl_version"] = __version__
+        seal_file(tmp)
+
+
+_MAX_DATASET_BYTES = 1 << 30
+"""Largest dataset a reader loads (a corrupted shape must not exhaust memory)."""
 
 
 def read_group(path, group: str, fmt: str, required: tuple, what: str):
@@ -115,28 +246,70 @@ def read_group(path, group: str, fmt: str, required: tuple, what: str):
         raise InputError(f"{p}: no such file (expected a {what} written by pfctl)")
     if p.is_dir():
         raise InputError(f"{p}: is a directory; expected a {what} file")
+    check_seal(p, what)
     try:
         with h5py.File(p, "r") as f:
-            if group not in f:
+            if group not in f or not isinstance(f[group], h5py.Group):
                 raise InputError(f"{p}: no /{group} group; not a pfctl {what}")
             g = f[group]
             got = _read_attr(g.attrs.get("format", ""))
             if got != fmt:
-                raise InputError(f"{p}: format {got!r}; expected {fmt!r}")
+                raise InputError(f"{p}: format {_short(got)}; expected {fmt!r}")
             missing = [k for k in required if k not in g]
             if missing:
                 raise InputError(f"{p}: /{group} lacks dataset(s) {', '.join(missing)}")
-            data = {k: np.array(g[k]) for k in g.keys()}
+            data = {}
+            for k in g.keys():
+                ds = g[k]
+                if not isinstance(ds, h5py.Dataset):
+                    raise InputError(f"{p}: /{group}/{k} is not a dataset")
+                if ds.dtype.kind not in "biuf":
+                    raise InputError(f"{p}: /{group}/{k} has type {ds.dtype}; "
+                                     "expected numbers")
+                if ds.size * ds.dtype.itemsize > _MAX_DATASET_BYTES:
+                    raise InputError(f"{p}: /{group}/{k} claims shape {ds.shape}; "
+                                     "the file is corrupted")
+                data[k] = np.array(ds)
             attrs = {k: _read_attr(v) for k, v in g.attrs.items()}
     except InputError:
         raise
-    except (OSError, KeyError, ValueError, RuntimeError) as exc:
-        raise InputError(f"{p}: unreadable or truncated HDF5 file "
-                         f"({str(exc).splitlines()[0][:120]})") from None
+    except Exception as exc:  # h5py raises many types on corrupted files
+        first = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
+        raise InputError(f"{p}: unreadable or truncated HDF5 file ({first})") from None
+    # A controller without a Lyapunov certificate (the ILOS baseline) records NaN V1.
+    no_certificate = group == "sim" and attrs.get("controller", "kaminer") != "kaminer"
     for k, v in data.items():
+        if no_certificate and k in ("V1", "V1dot"):
+            continue
         if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
             raise InputError(f"{p}: /{group}/{k} holds non-finite values")
     return data, attrs
+
+
+def _short(value, limit=60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _require_attrs(path, group: str, attrs: dict, numbers=(), strings=(), vectors=()):
+    """Attributes the consumers read: present and of the right kind, else InputError."""
+    for k in numbers:
+        v = attrs.get(k)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+            raise InputError(f"{path}: /{group} attribute {k} is {_short(v)}; "
+                             "expected a finite number")
+    for k in strings:
+        if not isinstance(attrs.get(k), str):
+            raise InputError(f"{path}: /{group} attribute {k} is {_short(attrs.get(k))}; "
+                             "expected text")
+    for k, n in vectors:
+        v = attrs.get(k)
+        ok = isinstance(v, list) and len(v) == n and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x)
+            for x in v)
+        if not ok:
+            raise InputError(f"{path}: /{group} attribute {k} is {_short(v)}; "
+                             f"expected {n} finite numbers")
 
 
 # --------------------------------------------------------------------------- design
@@ -153,10 +326,18 @@ def read_design(path):
 
     data, attrs = read_group(path, "design", DESIGN_FORMAT, DESIGN_DATASETS, "design")
     text = attrs.get("spec_yaml")
-    if not isinstance(text, str) or attrs.get("spec_sha256") != sha256_text(text):
+    try:
+        intact = isinstance(text, str) and attrs.get("spec_sha256") == sha256_text(text)
+    except UnicodeEncodeError:  # undecodable bytes in the stored text (h5py surrogates)
+        intact = False
+    if not intact:
         raise InputError(f"{path}: the embedded spec does not match its sha256; "
                          "the file was altered")
-    n = data["vertices"].shape[0]
+    vert = data["vertices"]
+    if vert.ndim != 2 or vert.shape[0] < 2 or vert.shape[1] < 1:
+        raise InputError(f"{path}: /design/vertices has shape {vert.shape}; "
+                         "expected (corners, parameters)")
+    n = vert.shape[0]
     for k in ("D", "A", "W", "K"):
         if data[k].shape != (n, 3, 3):
             raise InputError(f"{path}: /design/{k} has shape {data[k].shape}; "
@@ -164,6 +345,9 @@ def read_design(path):
     for k in ("M", "B_u", "B", "P", "Kz", "Kz_law"):
         if data[k].shape != (3, 3):
             raise InputError(f"{path}: /design/{k} has shape {data[k].shape}; expected (3, 3)")
+    _require_attrs(path, "design", attrs,
+                   numbers=("alpha", "b1", "b2", "b3", "mu", "R_y", "R_s", "kappa_max"),
+                   strings=("region",))
     fields = {k: data[k] for k in DESIGN_DATASETS}
     keep = {k: v for k, v in attrs.items() if k not in ("spec_yaml",)}
     return Design(**fields, attrs=keep), text
@@ -177,4 +361,15 @@ def write_sim(target, traj, spec_sha: str, design_sha: str) -> None:
 
 
 def read_sim(path):
-    return read_group(path, "sim", SIM_FORMAT, SIM_DATASETS, "simulation (sim.h5)")
+    """Returns ``(data, attrs)``; every dataset has one row per sample of ``t``."""
+    data, attrs = read_group(path, "sim", SIM_FORMAT, SIM_DATASETS, "simulation (sim.h5)")
+    t = data["t"]
+    if t.ndim != 1 or t.size < 1:
+        raise InputError(f"{path}: /sim/t has shape {t.shape}; expected (samples,)")
+    for k, v in data.items():
+        if v.ndim < 1 or v.shape[0] != t.size:
+            raise InputError(f"{path}: /sim/{k} has shape {v.shape}; expected {t.size} rows "
+                             "(one per sample of t)")
+    _require_attrs(path, "sim", attrs, strings=("status", "message"),
+                   vectors=(("tau_max", 3),))
+    return data, attrs

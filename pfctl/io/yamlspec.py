@@ -30,21 +30,7 @@ _FLOAT = re.compile(
 
 
 class _StrictLoader(yaml.SafeLoader):
-    """SafeLoader with YAML 1.2 floats and refusal of duplicate keys."""
-
-    def construct_mapping(self, node, deep=False):
-        seen = set()
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=deep)
-            try:
-                hash(key)
-            except TypeError:
-                raise SpecError("", f"line {key_node.start_mark.line + 1}: "
-                                    "a mapping key must be a plain value") from None
-            if key in seen:
-                raise SpecError(str(key), f"duplicate key (line {key_node.start_mark.line + 1})")
-            seen.add(key)
-        return super().construct_mapping(node, deep=deep)
+    """SafeLoader with YAML 1.2 floats (duplicate keys are refused by :func:`_check_nodes`)."""
 
 
 _StrictLoader.yaml_implicit_resolvers = {
@@ -53,6 +39,101 @@ _StrictLoader.yaml_implicit_resolvers = {
 }
 _StrictLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+0123456789."))
 
+_MAX_VALUES = 1_000_000
+"""Most values a spec may expand to through aliases (refuses "billion laughs" files)."""
+
+_MAX_DEPTH = 50
+"""Deepest nesting accepted (a spec needs about 5 levels)."""
+
+_ANGLES = ("heading", "psi", "direction")
+"""Keys that may be given in degrees as ``<key>_deg``."""
+
+
+_PLAIN_KEY = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+
+
+def _join(path: str, key) -> str:
+    """Extend a key path: ``a.b``, ``a[0]``; odd keys (spaces, newlines, ...) as ``a['x y']``."""
+    if isinstance(key, int) and not isinstance(key, bool):
+        return f"{path}[{key}]"
+    if isinstance(key, str) and _PLAIN_KEY.match(key):
+        return f"{path}.{key}" if path else key
+    return f"{path}[{key!r}]"
+
+
+def _check_nodes(root) -> None:
+    """Refuse duplicate keys, non-scalar keys, recursive aliases and alias bombs, naming the
+    key path and line. Linear in the number of nodes (aliased nodes are visited once)."""
+    sizes: dict[int, int] = {}
+    active: set[int] = set()
+
+    def walk(node, path, depth=0):
+        if id(node) in sizes:
+            return sizes[id(node)]
+        if depth > _MAX_DEPTH:
+            raise SpecError(path, f"line {node.start_mark.line + 1}: nested deeper than "
+                                  f"{_MAX_DEPTH} levels; expected a spec")
+        if id(node) in active:
+            raise SpecError(path, f"line {node.start_mark.line + 1}: recursive alias (an "
+                                  "anchor refers to itself); expected a tree of values")
+        active.add(id(node))
+        size = 1
+        if isinstance(node, yaml.MappingNode):
+            seen: dict = {}
+            for key_node, val_node in node.value:
+                line = key_node.start_mark.line + 1
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    size += walk(val_node, path, depth + 1)
+                    continue
+                if not isinstance(key_node, yaml.ScalarNode):
+                    raise SpecError(path, f"line {line}: a mapping key must be a plain value")
+                key = (key_node.tag, key_node.value)
+                here = _join(path, key_node.value)
+                if key in seen:
+                    raise SpecError(here, f"duplicate key (lines {seen[key]} and {line})")
+                seen[key] = line
+                size += walk(val_node, here, depth + 1)
+        elif isinstance(node, yaml.SequenceNode):
+            for i, item in enumerate(node.value):
+                size += walk(item, _join(path, i), depth + 1)
+        active.discard(id(node))
+        if size > _MAX_VALUES:
+            raise SpecError(path, f"the document expands to more than {_MAX_VALUES} values "
+                                  "through aliases; expected a spec")
+        sizes[id(node)] = size
+        return size
+
+    walk(root, "")
+
+
+def parse_yaml(text: str, source: str | None = None):
+    """Parse YAML text strictly into plain Python data (no validation against Spec).
+
+    YAML 1.2 floats (``1e-4`` is a float), duplicate keys refused, one document only.
+    Raises :class:`SpecError` naming ``source``, the key path and the line.
+    """
+    loader = None
+    try:
+        loader = _StrictLoader(text)  # the reader already refuses control characters
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_nodes(node)
+        return loader.construct_document(node)
+    except SpecError as exc:
+        raise SpecError(exc.path, exc.message, source) from None
+    except RecursionError:  # PyYAML's composer recurses once per nesting level
+        raise SpecError("", f"malformed YAML: nested deeper than {_MAX_DEPTH} levels",
+                        source) from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise SpecError("", f"malformed YAML: {where}{problem}", source) from None
+    finally:
+        if loader is not None:
+            loader.dispose()
+
 
 def _convert_degrees(obj, path=""):
     """Replace ``name_deg: value`` by ``name: radians(value)``, recursively."""
@@ -60,20 +141,30 @@ def _convert_degrees(obj, path=""):
         out = {}
         for key, val in obj.items():
             if not isinstance(key, str):
-                raise SpecError(f"{path}{key}", "keys must be strings")
-            here = f"{path}{key}"
+                raise SpecError(_join(path, key), "keys must be strings")
+            here = _join(path, key)
             if key.endswith("_deg"):
                 base = key[: -len("_deg")]
+                if base not in _ANGLES:
+                    raise SpecError(here, f"only angles ({', '.join(a + '_deg' for a in _ANGLES)})"
+                                          f" may be given in degrees; give {base} in its own unit")
                 if base in obj:
                     raise SpecError(here, f"give either {base} [rad] or {key} [deg], not both")
                 if isinstance(val, bool) or not isinstance(val, (int, float)):
-                    raise SpecError(here, f"got {val!r}; expected a number of degrees")
-                out[base] = math.radians(val)
+                    raise SpecError(here, f"got {_short(val)}; expected a number of degrees")
+                try:
+                    rad = math.radians(val)
+                except OverflowError:
+                    rad = math.inf
+                if not math.isfinite(rad):
+                    raise SpecError(here, f"got {_short(val)}; expected a finite number "
+                                          "of degrees")
+                out[base] = rad
             else:
-                out[key] = _convert_degrees(val, here + ".")
+                out[key] = _convert_degrees(val, here)
         return out
     if isinstance(obj, list):
-        return [_convert_degrees(v, f"{path[:-1]}[{i}].") for i, v in enumerate(obj)]
+        return [_convert_degrees(v, _join(path, i)) for i, v in enumerate(obj)]
     return obj
 
 
@@ -92,35 +183,61 @@ def _tuplify(obj):
 
 
 def spec_from_mapping(data, source: str | None = None) -> Spec:
-    """Validate a parsed mapping (degrees already converted or not) into a Spec."""
+    """Validate a parsed mapping (``*_deg`` keys are converted here) into a Spec.
+
+    Every refusal is one :class:`SpecError` line naming ``source``, the key path, the value
+    and what was expected.
+    """
     if data is None:
         raise SpecError("", "the spec is empty; expected a mapping with vessel, path, "
                             "guidance and design", source)
     if not isinstance(data, dict):
-        raise SpecError("", f"got a {type(data).__name__}; expected a mapping at the top "
+        raise SpecError("", f"got {_kind(data)}; expected a mapping at the top "
                             "level (vessel, path, guidance, design, ...)", source)
     try:
         data = _convert_degrees(data)
     except SpecError as exc:
-        raise SpecError(exc.path, str(exc).split(": ", 1)[-1], source) from None
+        raise SpecError(exc.path, exc.message, source) from None
     try:
         return Spec.model_validate(_tuplify(data))
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"]
-                       if not (isinstance(p, str) and p in _UNION_TAGS))
+        errors = exc.errors()
+        err = errors[0]
+        loc = ""
+        for p in err["loc"]:
+            if isinstance(p, str) and p in _UNION_TAGS:
+                continue
+            loc = _join(loc, p)
         msg = err["msg"]
-        if err["type"] == "missing":
+        kind = err["type"]
+        if kind == "missing" and err["loc"] and isinstance(err["loc"][-1], int):
+            text = "missing entry (the list is too short)"
+        elif kind == "missing":
             text = "missing required key"
-        elif err["type"] == "value_error":
+        elif kind == "value_error":
             text = msg.removeprefix("Value error, ")
-        elif err["type"] == "extra_forbidden":
+        elif kind == "extra_forbidden":
             text = f"unknown key (value {_short(err.get('input'))})"
+        elif kind in ("union_tag_invalid", "union_tag_not_found"):
+            ctx = err.get("ctx") or {}
+            disc = str(ctx.get("discriminator", "'type'")).strip("'")
+            tags = ctx.get("expected_tags", ", ".join(sorted(_UNION_TAGS)))
+            loc = _join(loc, disc)
+            given = err.get("input")
+            got = (_short(given.get(disc)) if isinstance(given, dict) and disc in given
+                   else "nothing")
+            text = f"got {got}; expected one of {tags}"
         else:
             text = f"got {_short(err.get('input'))}; expected: {msg}"
-        if len(exc.errors()) > 1:
-            text += f" (and {len(exc.errors()) - 1} more problem(s))"
-        raise SpecError(loc, text, source) from None
+        if len(errors) > 1:
+            text += f" (and {len(errors) - 1} more problem(s))"
+        raise SpecError(loc, " ".join(text.split()), source) from None
+
+
+def _kind(value) -> str:
+    if isinstance(value, (list, tuple)):
+        return "a list"
+    return f"a single value ({type(value).__name__} {_short(value)})"
 
 
 _UNION_TAGS = {"straight", "circle", "lawnmower", "waypoints"}
@@ -128,17 +245,7 @@ _UNION_TAGS = {"straight", "circle", "lawnmower", "waypoints"}
 
 def parse_spec_text(text: str, source: str | None = None) -> Spec:
     """Parse YAML text into a Spec."""
-    try:
-        data = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 (SafeLoader subclass)
-    except SpecError as exc:
-        raise SpecError(exc.path, str(exc).split(": ", 1)[-1] if exc.path else str(exc),
-                        source) from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise SpecError("", f"malformed YAML: {where}{problem}", source) from None
-    return spec_from_mapping(data, source)
+    return spec_from_mapping(parse_yaml(text, source), source)
 
 
 def read_spec_text(path: str | Path) -> str:

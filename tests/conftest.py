@@ -1,0 +1,228 @@
+"""Shared fixtures for the pfctl tests (names are stable; other test files rely on them).
+
+Paths and specs
+    repo_root           Path of the repository (session).
+    configs_dir         ``repo_root / "configs"`` (session).
+    circle_config       Path of ``configs/paper_circle.yaml`` (session).
+    circle_spec_text    Exact text of that file (session).
+    circle_spec_dict    That file parsed by pfctl's strict YAML loader into a plain dict,
+                        ``*_deg`` keys still in degrees (a fresh deep copy per test: mutate
+                        freely).
+    make_spec           ``make_spec(mapping, source=None) -> Spec`` via
+                        ``pfctl.io.yamlspec.spec_from_mapping`` (raises SpecError).
+    write_yaml          ``write_yaml(directory, mapping, name="spec.yaml") -> Path``: dump a
+                        mapping as YAML (keys in order; nan/inf as .nan/.inf) and return the
+                        file.
+    write_text          ``write_text(directory, text_or_bytes, name="spec.yaml") -> Path``.
+
+Runs and files
+    run_dir             ``tmp_path / "run"``, not created (a place for ``--out``).
+    circle_design       Module-scoped: a real design of paper_circle.yaml, solved once per
+                        test module that uses it. Returns the run directory holding
+                        ``design.h5``; treat it as read-only (copy it with ``copy_run``).
+    copy_run            ``copy_run(src_dir, name="run") -> Path``: copy a run directory into
+                        this test's tmp_path.
+    snapshot            ``snapshot(directory) -> {relative path: sha256}`` of every file
+                        below a directory ({} if it does not exist): compare before/after to
+                        show that nothing was written.
+    edit_h5             Context manager ``with edit_h5(path) as f:`` opening an HDF5 file
+                        with h5py in "r+" mode and re-sealing it afterwards (pfctl files
+                        carry a sha256 seal in their user block; an edit without re-sealing
+                        is refused as "altered", exit 2). Use it to test the checks behind
+                        the seal.
+
+CLI
+    cli                 ``cli(*args) -> click Result`` through typer's CliRunner with
+                        ``pfctl.cli.app`` (``result.stdout``, ``result.stderr`` and
+                        ``result.exit_code`` are separate).
+    pfctl_exe           Path of the installed ``pfctl`` console script (for subprocess tests).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import hashlib
+import math
+import os
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+CIRCLE = REPO_ROOT / "configs" / "paper_circle.yaml"
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    return REPO_ROOT
+
+
+@pytest.fixture(scope="session")
+def configs_dir(repo_root) -> Path:
+    return repo_root / "configs"
+
+
+@pytest.fixture(scope="session")
+def circle_config() -> Path:
+    return CIRCLE
+
+
+@pytest.fixture(scope="session")
+def circle_spec_text() -> str:
+    return CIRCLE.read_text(encoding="utf-8")
+
+
+@pytest.fixture(scope="session")
+def _circle_spec_dict_master(circle_spec_text) -> dict:
+    from pfctl.io.yamlspec import parse_yaml
+
+    return parse_yaml(circle_spec_text, str(CIRCLE))
+
+
+@pytest.fixture
+def circle_spec_dict(_circle_spec_dict_master) -> dict:
+    return copy.deepcopy(_circle_spec_dict_master)
+
+
+@pytest.fixture(scope="session")
+def make_spec():
+    from pfctl.io.yamlspec import spec_from_mapping
+
+    def make(mapping, source=None):
+        return spec_from_mapping(mapping, source)
+
+    return make
+
+
+class _SpecDumper(yaml.SafeDumper):
+    """Dumps tuples as lists and floats so that pfctl's YAML 1.2 loader reads them back."""
+
+
+def _represent_float(dumper, value):
+    if math.isnan(value):
+        text = ".nan"
+    elif math.isinf(value):
+        text = ".inf" if value > 0 else "-.inf"
+    else:
+        text = repr(float(value))
+        if "." not in text and "e" not in text:
+            text += ".0"
+    return dumper.represent_scalar("tag:yaml.org,2002:float", text)
+
+
+_SpecDumper.add_representer(float, _represent_float)
+_SpecDumper.add_representer(tuple, lambda d, v: d.represent_list(list(v)))
+
+
+def dump_yaml(mapping) -> str:
+    return yaml.dump(mapping, Dumper=_SpecDumper, sort_keys=False, allow_unicode=True)
+
+
+@pytest.fixture(scope="session")
+def write_yaml():
+    def write(directory, mapping, name="spec.yaml") -> Path:
+        p = Path(directory) / name
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(dump_yaml(mapping), encoding="utf-8")
+        return p
+
+    return write
+
+
+@pytest.fixture(scope="session")
+def write_text():
+    def write(directory, content, name="spec.yaml") -> Path:
+        p = Path(directory) / name
+        p.parent.mkdir(parents=True, exist_ok=True)
+        if isinstance(content, bytes):
+            p.write_bytes(content)
+        else:
+            p.write_text(content, encoding="utf-8")
+        return p
+
+    return write
+
+
+@pytest.fixture
+def run_dir(tmp_path) -> Path:
+    return tmp_path / "run"
+
+
+@pytest.fixture(scope="module")
+def circle_design(tmp_path_factory) -> Path:
+    from pfctl import workflows
+
+    out = tmp_path_factory.mktemp("circle_design")
+    workflows.design(CIRCLE, out)
+    assert (out / "design.h5").is_file()
+    return out
+
+
+@pytest.fixture
+def copy_run(tmp_path):
+    def copy_(src, name="run") -> Path:
+        dst = tmp_path / name
+        shutil.copytree(src, dst)
+        return dst
+
+    return copy_
+
+
+def _snapshot(directory) -> dict:
+    d = Path(directory)
+    if not d.exists():
+        return {}
+    out = {}
+    for p in sorted(d.rglob("*")):
+        if p.is_file():
+            out[str(p.relative_to(d))] = hashlib.sha256(p.read_bytes()).hexdigest()
+        elif p.is_dir():
+            out[str(p.relative_to(d)) + "/"] = "dir"
+    return out
+
+
+@pytest.fixture(scope="session")
+def snapshot():
+    return _snapshot
+
+
+@pytest.fixture(scope="session")
+def edit_h5():
+    @contextlib.contextmanager
+    def edit(path):
+        import h5py
+
+        from pfctl.io.hdf5 import seal_file
+
+        with h5py.File(path, "r+") as f:
+            yield f
+        seal_file(path)
+
+    return edit
+
+
+@pytest.fixture
+def cli():
+    from typer.testing import CliRunner
+
+    from pfctl.cli import app
+
+    runner = CliRunner()
+
+    def invoke(*args):
+        return runner.invoke(app, [str(a) for a in args])
+
+    return invoke
+
+
+@pytest.fixture(scope="session")
+def pfctl_exe() -> Path:
+    exe = Path(sys.executable).parent / "pfctl"
+    assert exe.exists(), f"no pfctl console script beside {sys.executable}"
+    return exe
