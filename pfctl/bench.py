@@ -31,12 +31,19 @@ def _median_time(fn, repeat=3):
 
 
 def naive_euler(loop, X0, t_final, rate=50.0):
-    """Fixed-step explicit Euler at ``rate`` Hz in a Python loop; same right-hand side."""
+    """The naive baseline: fixed-step explicit Euler at ``rate`` Hz in a Python loop, the
+    way common marine simulators (e.g. the Python port of Fossen's MSS) run a vessel:
+    each step evaluates the same closed loop and appends a row of signals to the log with
+    ``np.vstack`` (one right-hand-side evaluation per step). Same right-hand side as pfctl, so the ratio measures the integration
+    strategy (step count, logging), not a different model."""
     dt = 1.0 / rate
     X = X0.copy()
+    sim_data = np.empty((0, 2 * X.size))
     for k in range(int(round(t_final * rate))):
-        X = X + dt * loop.rhs(k * dt, X)
-    return X
+        dX = loop.rhs(k * dt, X)
+        sim_data = np.vstack([sim_data, np.concatenate([X, dX])])  # log state and rate
+        X = X + dt * dX
+    return X, sim_data
 
 
 def main() -> None:
@@ -55,14 +62,14 @@ def main() -> None:
     _, X, status, _, stats = res
     i0 = spec.simulation.initial
     X0 = loop.initial_state(np.array([i0.x, i0.y, i0.psi]), np.array([i0.u, i0.v, i0.r]))
-    t_naive, Xn = _median_time(lambda: naive_euler(loop, X0, tf), repeat=1)
+    t_naive, (Xn, _) = _median_time(lambda: naive_euler(loop, X0, tf), repeat=1)
     err = float(np.linalg.norm(Xn[:2] - X[-1, :2]))
     print(f"simulate {tf:.0f} s circle capture: {t_sim:.3f} s wall "
           f"({1e3 * t_sim / tf:.2f} ms per simulated s, {stats['nfev']} rhs evaluations, "
           f"{stats['method']}, {status})")
-    print(f"baseline fixed-step Euler 50 Hz loop: {t_naive:.3f} s wall "
-          f"({1e3 * t_naive / tf:.2f} ms per simulated s, {int(tf * 50)} rhs evaluations); "
-          f"final position differs by {err:.3f} m")
+    print(f"baseline fixed-step Euler 50 Hz Python loop with per-step np.vstack logging: "
+          f"{t_naive:.3f} s wall ({1e3 * t_naive / tf:.2f} ms per simulated s, "
+          f"{int(tf * 50)} steps); final position differs by {err:.3f} m")
     print(f"ratio   naive / pfctl per simulated second: {t_naive / t_sim:.1f}x")
 
     with tempfile.TemporaryDirectory() as tmp:
