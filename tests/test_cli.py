@@ -422,9 +422,12 @@ def test_design_json(tmp_path, cli):
 # =========================================================================== kill test
 def _start_design(pfctl_exe, out, cwd):
     env = dict(os.environ, MPLBACKEND="Agg")
+    # A shell that starts the suite in the background leaves SIGINT ignored, and a child
+    # inherits that (Python then installs no KeyboardInterrupt handler): restore it.
     return subprocess.Popen([str(pfctl_exe), "design", str(CIRCLE), "--out", str(out)],
                             cwd=cwd, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE)
+                            stderr=subprocess.PIPE,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
