@@ -144,7 +144,9 @@ def integrate(loop: ClosedLoop, spec: Spec):
 
 
 def record(loop: ClosedLoop, t, X) -> dict:
-    """Every recorded signal at the sample times (evaluated, not integrated)."""
+    """Every recorded signal at the sample times (evaluated, not integrated), one sample at
+    a time through ``loop.evaluate``: the plain reference that the vectorized
+    :func:`record_vectorized` (used by :func:`simulate`) is tested against."""
     rows = [loop.evaluate(ti, Xi) for ti, Xi in zip(t, X)]
     n = len(rows)
     out = {k: np.empty((n,) + np.shape(v)) for k, v in

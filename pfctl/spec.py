@@ -202,6 +202,21 @@ class WaypointPath(_Frozen):
                                  f"(points {i - 1} and {i} are both {list(v[i])})")
         return v
 
+    @model_validator(mode="after")
+    def _geometry(self):
+        """The fillets must fit their legs and no waypoint may turn back (180 deg): the
+        same construction the simulation uses, so a refused path is bad input (exit 2),
+        not a failure later."""
+        from .paths import waypoints  # lazy: paths imports this module
+
+        try:
+            with np.errstate(over="raise", invalid="raise", divide="raise"):
+                waypoints(self.points, self.turn_radius)
+        except FloatingPointError:
+            raise ValueError("waypoints or turn_radius too large to build the path "
+                             "(floating-point overflow)") from None
+        return self
+
 
 PathSpec = Annotated[
     Union[StraightPath, CirclePath, LawnmowerPath, WaypointPath], Field(discriminator="type")

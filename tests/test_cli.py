@@ -114,6 +114,12 @@ BAD_SPECS = {
                           ["verify: duplicate key"]),
     "bad_path_type": (_replace("type: circle", "type: spiral"),
                       ["path.type: got 'spiral'; expected one of"]),
+    "waypoint_fillet_too_large": (_replace("""  type: circle
+  center: [0.0, 0.0]
+  radius: 300.0
+  direction: cw""", """  type: waypoints
+  points: [[0, 0], [100, 0], [100, 100]]
+  turn_radius: 500"""), ["path: turn_radius too large: fillets do not fit leg 0"]),
     "custom_M_not_symmetric": (_custom(M=[[5.0e6, 1.0e5, 0.0], [0.0, 8.0e6, 0.0],
                                           [0.0, 0.0, 3.0e9]]),
                                ["vessel: M must be symmetric"]),

@@ -158,3 +158,15 @@ def test_box_of_uncertain_parameters(circle):
     chk = check_c2(des, ves.A_at, parameter_grid(des, 201, ves.q_range))
     assert chk.status == "pass"
     del m
+
+
+def test_recheck_enforces_input_bound_and_box(circle):
+    spec, _ = circle
+    poly, A_s, B_s, box = _scaled(spec)
+    f = spec.design.input_bound.fraction
+    res = lmi.solve_c2(A_s, B_s, poly.p_index, 0.01, box, f)
+    _recheck_c2(poly, res.W, res.Y, 0.01, f, box)
+    with pytest.raises(InfeasibleError, match="input bound"):
+        _recheck_c2(poly, 3.0 * res.W, 3.0 * res.Y, 0.01, f, box)  # same K, gain x sqrt3
+    with pytest.raises(InfeasibleError, match="not inside the ellipsoid"):
+        _recheck_c2(poly, 0.5 * res.W, 0.5 * res.Y, 0.01, f, box)  # ellipsoid shrunk

@@ -335,6 +335,21 @@ def test_waypoints_must_be_distinct(circle_spec_dict, make_spec):
     expect_refusal(circle_spec_dict, "path.points", "need at least 2 waypoints")
 
 
+@pytest.mark.parametrize("points, radius, fragment", [
+    ([[0, 0], [100, 0], [100, 100]], 500.0,
+     "turn_radius too large: fillets do not fit leg 0 (length 100.0 m, needs 500.0 m)"),
+    ([[0, 0], [100, 0], [0, 0]], 10.0, "a waypoint turns back on its leg (180 deg)"),
+    ([[-1e308, 0], [1e308, 0], [1e308, 1e308]], 10.0, "floating-point overflow"),
+])
+def test_waypoint_geometry_is_checked_at_load(circle_spec_dict, points, radius, fragment):
+    """Regression: a fillet that does not fit its legs passed validation and ``pfctl design``
+    then died with 'internal error: ValueError' (exit 3)."""
+    circle_spec_dict["path"] = {"type": "waypoints", "points": points, "turn_radius": radius}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        expect_refusal(circle_spec_dict, "path", fragment)
+
+
 # --------------------------------------------------------------------------- property test
 def _bases() -> list[dict]:
     circle = _circle()

@@ -73,6 +73,12 @@ def _recheck_c2(poly, W_ends_s, Y_s, alpha, bound, box_s):
     Yi = np.linalg.inv(Y_s)
     box_ok = max(float(c @ Yi @ c) for c in box_s)
     gain = max(float(np.linalg.eigvalsh(sym(Ws @ Yi @ Ws.T))[-1]) for Ws in W_ends_s)
+    if box_ok > 1 + RECHECK_TOL:
+        raise InfeasibleError(f"design certificate failed: the velocity-error box is not "
+                              f"inside the ellipsoid (c^T Y^-1 c = {box_ok:.6g} > 1)")
+    if bound is not None and np.sqrt(gain) > bound * (1 + RECHECK_TOL):
+        raise InfeasibleError(f"design certificate failed: input bound |K z| = "
+                              f"{np.sqrt(gain):.6g} > {bound:.6g} on the ellipsoid")
     return dict(P=P, W=W, K=K, F=F, decay_per_vertex=a_cert,
                 c2_margin=float(a_cert.min() - alpha),
                 box_in_ellipsoid=box_ok, input_gain=float(np.sqrt(gain)))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import re
+import typing
 from pathlib import Path
 
 import yaml
@@ -182,6 +183,38 @@ def _tuplify(obj):
     return obj
 
 
+def _did_you_mean(loc) -> str | None:
+    """The closest field name of the model that holds an unknown key, if any is close."""
+    import difflib
+
+    from pydantic import BaseModel
+
+    model = Spec
+    for part in loc[:-1]:
+        if isinstance(part, int):
+            continue
+        if part in _UNION_TAGS:
+            from .. import spec as spec_mod
+
+            model = {"straight": spec_mod.StraightPath, "circle": spec_mod.CirclePath,
+                     "lawnmower": spec_mod.LawnmowerPath,
+                     "waypoints": spec_mod.WaypointPath}[part]
+            continue
+        field = getattr(model, "model_fields", {}).get(part)
+        if field is None:
+            return None
+        nxt = None
+        for arg in [field.annotation, *typing.get_args(field.annotation)]:
+            if isinstance(arg, type) and issubclass(arg, BaseModel):
+                nxt = arg
+        if nxt is None:
+            return None
+        model = nxt
+    names = list(getattr(model, "model_fields", {}))
+    close = difflib.get_close_matches(str(loc[-1]), names, n=1, cutoff=0.6)
+    return close[0] if close else None
+
+
 def spec_from_mapping(data, source: str | None = None) -> Spec:
     """Validate a parsed mapping (``*_deg`` keys are converted here) into a Spec.
 
@@ -202,7 +235,8 @@ def spec_from_mapping(data, source: str | None = None) -> Spec:
         return Spec.model_validate(_tuplify(data))
     except ValidationError as exc:
         errors = exc.errors()
-        err = errors[0]
+        # An unknown key explains a "missing" one next to it (a typo): report it first.
+        err = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
         loc = ""
         for p in err["loc"]:
             if isinstance(p, str) and p in _UNION_TAGS:
@@ -218,6 +252,9 @@ def spec_from_mapping(data, source: str | None = None) -> Spec:
             text = msg.removeprefix("Value error, ")
         elif kind == "extra_forbidden":
             text = f"unknown key (value {_short(err.get('input'))})"
+            hint = _did_you_mean(err["loc"])
+            if hint:
+                text += f"; did you mean {hint!r}?"
         elif kind in ("union_tag_invalid", "union_tag_not_found"):
             ctx = err.get("ctx") or {}
             disc = str(ctx.get("discriminator", "'type'")).strip("'")
