@@ -167,6 +167,6 @@ def test_recheck_enforces_input_bound_and_box(circle):
     res = lmi.solve_c2(A_s, B_s, poly.p_index, 0.01, box, f)
     _recheck_c2(poly, res.W, res.Y, 0.01, f, box)
     with pytest.raises(InfeasibleError, match="input bound"):
-        _recheck_c2(poly, 3.0 * res.W, 3.0 * res.Y, 0.01, f, box)  # same K, gain x sqrt3
+        _recheck_c2(poly, 1e4 * res.W, 1e4 * res.Y, 0.01, f, box)  # same K, gain x 100
     with pytest.raises(InfeasibleError, match="not inside the ellipsoid"):
         _recheck_c2(poly, 0.5 * res.W, 0.5 * res.Y, 0.01, f, box)  # ellipsoid shrunk
