@@ -230,7 +230,12 @@ def check_derivative(sim: dict, rtol: float) -> Check:
     ref = float(np.max(np.abs(V1dot[use]))) if use.any() else 1.0
     pad = np.pad(np.abs(V1dot), 5, mode="edge")
     local = np.max(np.lib.stride_tricks.sliding_window_view(pad, 11), axis=1)
-    err = np.abs(num - V1dot) / np.maximum(local, 1e-6 * ref)
+    # The central difference itself errs by about h^2/6 |d3 V1/dt3|; with that third
+    # derivative taken from the recorded rate, the error is |second difference of V1dot|/6:
+    # allowed on top of rtol.
+    trunc = np.zeros(len(t))
+    trunc[1:-1] = np.abs(V1dot[2:] - 2 * V1dot[1:-1] + V1dot[:-2]) / 6.0
+    err = np.maximum(np.abs(num - V1dot) - trunc, 0.0) / np.maximum(local, 1e-6 * ref)
     err[~use] = 0.0
     j = int(np.argmax(err))
     ok = err[j] <= rtol
