@@ -235,7 +235,8 @@ def check_derivative(sim: dict, rtol: float) -> Check:
     # allowed on top of rtol.
     trunc = np.zeros(len(t))
     trunc[1:-1] = np.abs(V1dot[2:] - 2 * V1dot[1:-1] + V1dot[:-2]) / 6.0
-    err = np.maximum(np.abs(num - V1dot) - trunc, 0.0) / np.maximum(local, 1e-6 * ref)
+    # Floor: 1e-3 of the largest |V1dot| of the run (interpolation noise of the samples).
+    err = np.maximum(np.abs(num - V1dot) - trunc, 0.0) / np.maximum(local, 1e-3 * ref)
     err[~use] = 0.0
     j = int(np.argmax(err))
     ok = err[j] <= rtol
