@@ -172,10 +172,10 @@ def init(
     from .io.hdf5 import write_text_atomic
 
     def write():
+        if target.is_dir():
+            raise InputError(f"{target}: is a directory; expected a file name")
         if target.exists() and not force:
             raise InputError(f"{target}: exists; use --force to overwrite")
-        if target.is_dir():
-            raise InputError(f"{target}: is a directory")
         write_text_atomic(target, (files("pfctl") / "data" / "starter.yaml").read_text())
 
     _run(write)

@@ -121,16 +121,20 @@ class GridRange(_Frozen):
         return [float(x) for x in v]
 
 
-class Uniform(_Frozen):
-    dist: Literal["uniform"]
-    low: FiniteFloat
-    high: FiniteFloat
+class _Interval(_Frozen):
+    """A distribution on ``[low, high]``: ``low < high`` is checked once, here."""
 
     @model_validator(mode="after")
     def _order(self):
         if not self.low < self.high:
             raise ValueError(f"low must be < high, got low={self.low}, high={self.high}")
         return self
+
+
+class Uniform(_Interval):
+    dist: Literal["uniform"]
+    low: FiniteFloat
+    high: FiniteFloat
 
     def sample(self, rng, n):
         return rng.uniform(self.low, self.high, n)
@@ -145,16 +149,10 @@ class Normal(_Frozen):
         return rng.normal(self.mean, self.std, n)
 
 
-class LogUniform(_Frozen):
+class LogUniform(_Interval):
     dist: Literal["log_uniform"]
     low: PosFloat
     high: PosFloat
-
-    @model_validator(mode="after")
-    def _order(self):
-        if not self.low < self.high:
-            raise ValueError(f"low must be < high, got low={self.low}, high={self.high}")
-        return self
 
     def sample(self, rng, n):
         return np.exp(rng.uniform(np.log(self.low), np.log(self.high), n))
