@@ -8,7 +8,6 @@ that ``pfctl --help`` stays fast. Exit codes: 0 ok, 1 verification failed, 2 bad
 from __future__ import annotations
 
 import json
-import sys
 import traceback
 from pathlib import Path
 from typing import Optional
@@ -16,7 +15,7 @@ from typing import Optional
 import typer
 
 from . import __version__
-from .errors import EXIT_BAD_INPUT, EXIT_NUMERICAL, EXIT_VERIFY_FAILED, PfctlError
+from .errors import EXIT_NUMERICAL, EXIT_VERIFY_FAILED, PfctlError
 
 app = typer.Typer(
     add_completion=False, no_args_is_help=True, rich_markup_mode=None,

@@ -142,7 +142,6 @@ def test_feasible_and_input_bound_objectives(circle):
 def test_box_of_uncertain_parameters(circle):
     spec, _ = circle
     d = spec.model_dump()
-    m = 6.0e6
     d["vessel"]["uncertainty"] = [{"name": "yaw_damping", "D_coef": [[0, 0, 0], [0, 0, 0],
                                                                        [0, 0, 3.85e8]],
                                    "min": -0.2, "max": 0.2}]
@@ -157,7 +156,6 @@ def test_box_of_uncertain_parameters(circle):
     ves = vessel_mod.from_spec(s.vessel)
     chk = check_c2(des, ves.A_at, parameter_grid(des, 201, ves.q_range))
     assert chk.status == "pass"
-    del m
 
 
 def test_recheck_enforces_input_bound_and_box(circle):

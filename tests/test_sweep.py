@@ -7,7 +7,6 @@ Runs are shortened (t_final) to keep the module fast.
 from __future__ import annotations
 
 import csv
-import json
 import os
 import signal
 import socket
