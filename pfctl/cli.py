@@ -95,9 +95,9 @@ def design(
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
         return
-    keys = ["file", "objective", "alpha", "input_bound", "margin_c2", "margin_c3", "b1", "b2",
-            "b3", "mu", "region", "kz_mode", "K_norm_max", "P_condition", "solver", "status",
-            "solves", "solve_time"]
+    keys = ["file", "objective", "lmi_form", "alpha", "input_bound", "margin_c2", "margin_c3",
+            "b1", "b2", "b3", "mu", "region", "kz_mode", "K_norm_max", "P_condition", "solver",
+            "status", "solves", "solve_time"]
     _say("design: certified (rechecked in SI)")
     for k in keys:
         _say(f"  {k:<12} {_fmt(summary[k])}")

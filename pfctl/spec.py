@@ -75,15 +75,22 @@ class ThrusterTable(_Frozen):
 
 
 class UncertainParameter(_Frozen):
-    """An extra scalar ``q`` entering the damping affinely: ``D += q * D_coef``.
+    """An unmeasured scalar ``q`` entering the model affinely:
+    ``M += q * M_coef`` and ``D += q * D_coef``.
 
     It is not measured: the controller uses ``nominal`` and the design covers
-    ``[min, max]`` with gains that do not depend on ``q``.
+    ``[min, max]`` with gains that do not depend on ``q``. The model's ``M`` and ``D0``
+    are the values at ``q = 0``. With an ``M_coef`` the closed loop ``M(q)^-1 (..)`` is not
+    affine in ``q`` and the design uses the descriptor form of C.2 and C.3
+    (docs/theory.md sec. 5.8).
     """
 
     name: str
-    D_coef: Matrix3
-    """Coefficient matrix [SI damping units per unit of q]."""
+    D_coef: Matrix3 | None = None
+    """Damping coefficient matrix [SI damping units per unit of q]; default zero."""
+    M_coef: Matrix3 | None = None
+    """Inertia coefficient matrix, symmetric [kg, kg m, kg m^2 per unit of q]; default
+    zero. ``M(q)`` must stay positive definite on ``[min, max]``."""
     min: FiniteFloat
     max: FiniteFloat
     nominal: FiniteFloat | None = None
@@ -95,6 +102,14 @@ class UncertainParameter(_Frozen):
             raise ValueError(f"min must be < max, got min={self.min}, max={self.max}")
         if self.nominal is not None and not self.min <= self.nominal <= self.max:
             raise ValueError("nominal must lie in [min, max]")
+        if self.D_coef is None and self.M_coef is None:
+            raise ValueError("give D_coef, M_coef or both (the matrices q multiplies)")
+        if self.D_coef is not None:
+            _finite_matrix(self.D_coef, "D_coef")
+        if self.M_coef is not None:
+            Mc = _normalized(_finite_matrix(self.M_coef, "M_coef"))
+            if not np.allclose(Mc, Mc.T, rtol=1e-9, atol=1e-12):
+                raise ValueError("M_coef must be symmetric (M(q) is an inertia matrix)")
         return self
 
 
@@ -392,6 +407,10 @@ class SimulationSpec(_Frozen):
 class VerifySpec(_Frozen):
     grid_points: Annotated[int, Field(ge=2, le=1_000_000)] = 1001
     """Grid points per scheduled parameter for C.2 and C.3."""
+    q_points: Annotated[int, Field(ge=2, le=1001)] = 5
+    """Grid points per uncertain scalar that enters ``M`` (evenly spaced, corners
+    included). Scalars entering only ``D`` are checked at their corners, which suffice:
+    C.2 and C.3 are convex in ``F``, and ``F`` is then affine in them."""
     samples: Annotated[int, Field(ge=10, le=10_000_000)] = 20000
     """Random states for C.1 and the identity V_dot = W + L z."""
     seed: Annotated[int, Field(ge=0)] = 0

@@ -2,7 +2,7 @@
 
 Glossary: ``nu = [u, v, r]`` surge [m/s], sway [m/s], yaw rate [rad/s] (body frame);
 ``tau`` generalized force [N, N, N m]; ``p`` the surge speed used to schedule (the paper's
-``v_x0``) [m/s]; ``q`` unmeasured uncertain scalars entering ``D`` affinely.
+``v_x0``) [m/s]; ``q`` unmeasured uncertain scalars entering ``M`` and ``D`` affinely.
 
 The built-in supply vessel is Fossen's MSS ``supply.m`` (bis system, L = 76.2 m,
 m = 6000 t), converted to SI by ``M = m T Mbis T``, ``D = m sqrt(g/L) T Dbis T`` with
@@ -62,7 +62,9 @@ class Thrusters:
 class Vessel:
     """Stateless description of the controller's model.
 
-    ``D(p, q) = D0 + p D1 + sum_k q_k Dq[k]``; ``A = -M^-1 D``, ``B = M^-1 B_u``.
+    ``D(p, q) = D0 + p D1 + sum_k q_k Dq[k]``, ``M(q) = M + sum_k (q_k - nominal_k) Mq[k]``;
+    ``A = -M^-1 D``, ``B = M^-1 B_u``. ``M`` is the inertia at the nominal ``q`` (the one the
+    controller uses); ``M_at``/``A_at``/``B_at`` give the matrices anywhere in the box.
     """
 
     M: np.ndarray
@@ -75,6 +77,8 @@ class Vessel:
     q_range: tuple[tuple[float, float], ...] = ()
     q_nominal: tuple[float, ...] = ()
     q_names: tuple[str, ...] = ()
+    Mq: tuple[np.ndarray, ...] = ()
+    """Inertia coefficients per uncertain scalar (zero matrices where q is not in M)."""
     length: float = 1.0
     """Reference length for scaling [m]."""
     Minv: np.ndarray = field(init=False, repr=False)
@@ -105,11 +109,38 @@ class Vessel:
         axes = [(p_min, p_max)] + list(self.q_range)
         return np.array(list(itertools.product(*axes)), dtype=float)
 
-    def A_at(self, theta: np.ndarray) -> np.ndarray:
-        """A at parameter rows ``theta = [p, q...]`` -> (n, 3, 3)."""
-        theta = np.atleast_2d(theta)
+    @property
+    def inertia_uncertain(self) -> bool:
+        """True when some uncertain scalar enters ``M`` (the descriptor-form design)."""
+        return any(np.any(Mk != 0) for Mk in self.Mq)
+
+    def M_at(self, theta: np.ndarray) -> np.ndarray:
+        """``M(q)`` at parameter rows ``theta = [p, q...]`` -> (n, 3, 3)."""
+        theta = np.atleast_2d(np.asarray(theta, float))
+        M = np.broadcast_to(self.M, (theta.shape[0], 3, 3)).copy()
+        for k, Mk in enumerate(self.Mq):
+            M += (theta[:, 1 + k] - self.q_nominal[k])[:, None, None] * Mk
+        return M
+
+    def D_at(self, theta: np.ndarray) -> np.ndarray:
+        """``D(p, q)`` at parameter rows ``theta = [p, q...]`` -> (n, 3, 3)."""
+        theta = np.atleast_2d(np.asarray(theta, float))
         qs = [theta[:, 1 + k] for k in range(len(self.Dq))]
-        return self.A(theta[:, 0], qs if qs else None)
+        return self.D(theta[:, 0], qs if qs else None)
+
+    def A_at(self, theta: np.ndarray) -> np.ndarray:
+        """``A = -M(q)^-1 D(p, q)`` at parameter rows ``theta = [p, q...]`` -> (n, 3, 3)."""
+        D = self.D_at(theta)
+        if not self.inertia_uncertain:
+            return -self.Minv @ D
+        return -np.linalg.solve(self.M_at(theta), D)
+
+    def B_at(self, theta: np.ndarray) -> np.ndarray:
+        """``B = M(q)^-1 B_u`` at parameter rows ``theta`` -> (n, 3, 3)."""
+        theta = np.atleast_2d(np.asarray(theta, float))
+        if not self.inertia_uncertain:
+            return np.broadcast_to(self.B, (theta.shape[0], 3, 3)).copy()
+        return np.linalg.solve(self.M_at(theta), np.broadcast_to(self.B_u, (theta.shape[0], 3, 3)))
 
 
 def supply_vessel(x_g: float = 0.0) -> Vessel:
@@ -154,15 +185,41 @@ def from_spec(spec: VesselSpec) -> Vessel:
     B_u = np.eye(3) if spec.B_u is None else np.array(spec.B_u, float)
     tau_max = np.array(spec.tau_max, float) if spec.tau_max is not None else capacity(thr)
     unc = spec.uncertainty
+    zero = np.zeros((3, 3))
+    Mq = tuple(zero if u.M_coef is None else 0.5 * (np.array(u.M_coef, float)
+                                                     + np.array(u.M_coef, float).T)
+               for u in unc)
+    nominal = tuple(u.nominal if u.nominal is not None else 0.5 * (u.min + u.max)
+                    for u in unc)
+    check_inertia_box(M, Mq, [(u.min, u.max) for u in unc])
+    M_nom = M + sum((qk * Mk for qk, Mk in zip(nominal, Mq)), zero)
     return Vessel(
-        M=M, D0=D0, D1=D1, B_u=B_u, tau_max=tau_max, thrusters=thr,
-        Dq=tuple(np.array(u.D_coef, float) for u in unc),
+        M=M_nom, D0=D0, D1=D1, B_u=B_u, tau_max=tau_max, thrusters=thr,
+        Dq=tuple(zero if u.D_coef is None else np.array(u.D_coef, float) for u in unc),
         q_range=tuple((u.min, u.max) for u in unc),
-        q_nominal=tuple(u.nominal if u.nominal is not None else 0.5 * (u.min + u.max)
-                        for u in unc),
+        q_nominal=nominal,
         q_names=tuple(u.name for u in unc),
+        Mq=Mq,
         length=L,
     )
+
+
+def check_inertia_box(M0, Mq, q_range) -> None:
+    """``M0 + sum q_k Mq_k`` positive definite at every corner of the box (hence, being
+    affine in ``q``, on all of it). Raises :class:`SpecError` at ``vessel.uncertainty``."""
+    from .errors import SpecError
+
+    if not any(np.any(Mk != 0) for Mk in Mq):
+        return
+    for corner in itertools.product(*q_range):
+        Mc = M0 + sum(qk * Mk for qk, Mk in zip(corner, Mq))
+        scale = float(np.abs(Mc).max())
+        if np.linalg.eigvalsh(Mc / scale).min() <= 1e-12:
+            q = ", ".join(f"{v:g}" for v in corner)
+            raise SpecError("vessel.uncertainty",
+                            f"M(q) is not positive definite at the corner q = ({q}); "
+                            "expected an inertia matrix on the whole box (shrink the range "
+                            "or M_coef)")
 
 
 # --------------------------------------------------------------------------- truth plant

@@ -53,6 +53,7 @@ def design_summary(d, target) -> dict:
         "file": str(target), "objective": a["objective"], "alpha": a["alpha"],
         "b1": a["b1"], "b2": a["b2"], "b3": a["b3"], "mu": a["mu"], "region": a["region"],
         "margin_c2": a["margin_c2"], "margin_c3": a["margin_c3"],
+        "lmi_form": a.get("c2_form", "standard"),
         "input_bound": a["input_bound"], "solver": a["solver"], "status": a["status"],
         "solve_time": a["solve_time"], "solves": a["solves"],
         "P_condition": float(np.linalg.cond(d.P)),

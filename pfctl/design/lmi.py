@@ -20,11 +20,12 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 SOLVER = "cvxopt"
+MAX_ITERATIONS = 200
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,9 @@ class LmiResult:
     bound: float | None
     """Input bound f achieved [-]."""
     seconds: float
+    X3: np.ndarray | None = None
+    """Descriptor slack at p_min, p_max (2, 3, 3); None for the standard form."""
+    X4: np.ndarray | None = None
 
 
 def _solve(prob):
@@ -45,6 +49,9 @@ def _solve(prob):
     prob.options.solver = SOLVER
     prob.options.verbosity = 0
     prob.options.primals = None
+    # picos lifts CVXOPT's iteration cap; near the feasibility boundary CVXOPT can then
+    # iterate for minutes (seen: 77 000 iterations). 200 is twice CVXOPT's own default.
+    prob.options.max_iterations = MAX_ITERATIONS
     t0 = time.perf_counter()
     try:
         sol = prob.solve()
@@ -69,13 +76,65 @@ def solve_c2(A_s, B_s, p_index, alpha, box_s, bound=None, margin=1e-6) -> LmiRes
     prob = picos.Problem()
     Y = picos.SymmetricVariable("Y", 3)
     W = [picos.RealVariable(f"W{i}", (3, 3)) for i in range(2)]
-    Bc = picos.Constant("B", np.asarray(B_s))
+    B_s = np.asarray(B_s, float)
     I3 = np.eye(3)
     for j, Aj in enumerate(A_s):
         Ac = picos.Constant(f"A{j}", np.asarray(Aj))
+        Bc = picos.Constant(f"B{j}", B_s[j] if B_s.ndim == 3 else B_s)
         Wi = W[int(p_index[j])]
         prob.add_constraint(Ac * Y + Y * Ac.T + Bc * Wi + Wi.T * Bc.T + 2.0 * alpha * Y
                             << -margin * I3)
+    t = _box_and_bound(prob, Y, W, box_s, bound)
+    status, secs = _solve(prob)
+    return _c2_result(status, secs, Y, W, t, bound)
+
+
+def solve_c2_descriptor(E_s, D_s, p_index, alpha, box_s, bound=None,
+                        margin=1e-6) -> LmiResult:
+    """C.2 in descriptor form (uncertain inertia), scaled units with input matrix I.
+
+    ``E_j z' = (-D_j + K) z`` at every corner ``j``; with ``X1 = Y`` common and slack
+    ``X3_i, X4_i`` per end of the scheduled parameter (docs/theory.md sec. 5.8)::
+
+        He([[X3_i, X4_i], [(-D_j + alpha E_j) Y + W_i - E_j X3_i, -E_j X4_i]]) <= -m I
+
+    affine in ``(E_j, D_j)``, so the corners cover the box; it implies
+    ``F Y + Y F^T + 2 alpha Y < 0`` for ``F = E^-1 (-D + K)`` at every point of it.
+    """
+    import picos
+
+    prob = picos.Problem()
+    Y = picos.SymmetricVariable("Y", 3)
+    W = [picos.RealVariable(f"W{i}", (3, 3)) for i in range(2)]
+    X3 = [picos.RealVariable(f"X3_{i}", (3, 3)) for i in range(2)]
+    X4 = [picos.RealVariable(f"X4_{i}", (3, 3)) for i in range(2)]
+    for j, (Ej, Dj) in enumerate(zip(E_s, D_s)):
+        i = int(p_index[j])
+        Ec = picos.Constant(f"E{j}", np.asarray(Ej))
+        Gc = picos.Constant(f"G{j}", np.asarray(-Dj + alpha * Ej))
+        lower = Gc * Y + W[i] - Ec * X3[i]
+        L = (X3[i] & X4[i]) // (lower & (-Ec * X4[i]))
+        prob.add_constraint(L + L.T << -margin * np.eye(6))
+    t = _box_and_bound(prob, Y, W, box_s, bound)
+    status, secs = _solve(prob)
+    res = _c2_result(status, secs, Y, W, t, bound)
+    if res.Y is None:
+        return res
+    return replace(res, X3=np.stack([np.array(x.value, float) for x in X3]),
+                   X4=np.stack([np.array(x.value, float) for x in X4]))
+
+
+def descriptor_c2_matrix(E, D, Y, W, X3, X4, alpha) -> np.ndarray:
+    """The symmetric 6x6 matrix of :func:`solve_c2_descriptor` at one corner (numpy)."""
+    L = np.block([[X3, X4], [(-D + alpha * E) @ Y + W - E @ X3, -E @ X4]])
+    return L + L.T
+
+
+def _box_and_bound(prob, Y, W, box_s, bound):
+    """Box inside the ellipsoid ``E(Y)`` and ``|K z| <= f`` on it; returns ``t = f^2``."""
+    import picos
+
+    I3 = np.eye(3)
     for c in box_s:
         cc = picos.Constant(np.asarray(c).reshape(3, 1))
         prob.add_constraint(((picos.Constant(1.0) & cc.T) // (cc & Y)) >> 0)
@@ -84,11 +143,14 @@ def solve_c2(A_s, B_s, p_index, alpha, box_s, bound=None, margin=1e-6) -> LmiRes
         for Wi in W:
             prob.add_constraint(((Y & Wi.T) // (Wi & t * I3)) >> 0)
         prob.set_objective("min", t)
-    else:
-        for Wi in W:
-            prob.add_constraint(((Y & Wi.T) // (Wi & float(bound) ** 2 * I3)) >> 0)
-        prob.set_objective("min", picos.trace(Y))
-    status, secs = _solve(prob)
+        return t
+    for Wi in W:
+        prob.add_constraint(((Y & Wi.T) // (Wi & float(bound) ** 2 * I3)) >> 0)
+    prob.set_objective("min", picos.trace(Y))
+    return None
+
+
+def _c2_result(status, secs, Y, W, t, bound) -> LmiResult:
     if Y.value is None:
         return LmiResult(status, None, None, None, secs)
     Yv = np.array(Y.value, dtype=float)
@@ -126,3 +188,72 @@ def solve_c3(PF: np.ndarray, b1: float, b2: float, b3: float, mu: float,
         return KzResult(status, None, secs)
     K = np.array(Kt.value, dtype=float)
     return KzResult(status, s * 0.5 * (K + K.T), secs)
+
+
+@dataclass(frozen=True)
+class KzDescriptorResult:
+    status: str
+    Kz: np.ndarray | None
+    Lam: np.ndarray | None
+    """Finsler multiplier (9, 3) in the scaled coordinates of :func:`solve_c3_descriptor`."""
+    a: float
+    """Scale of the x block (see :func:`descriptor_c3_matrix`)."""
+    seconds: float
+
+
+def descriptor_c3_matrix(Kt, Lam, E_s, G_s, P_s, S2, a, b1, b2, b3, mu) -> np.ndarray:
+    """The symmetric 9x9 matrix of C.3 in descriptor form at one corner (numpy).
+
+    ``[[b1 Kt - a^2 b3^2 S^2, 0, a c mu P_s], [0, S^2, 0], [a c mu P_s, 0, 0]]
+    + He(Lam [0, -G_s, E_s])``, ``c = sqrt(1 + b2^2)``; positive definite implies C.3 at
+    that corner's ``F = M^-1 G`` (Finsler's lemma; docs/theory.md sec. 5.8).
+    """
+    c = np.sqrt(1.0 + b2**2)
+    Z = np.zeros((3, 3))
+    Q = np.block([[b1 * Kt - a**2 * b3**2 * S2, Z, a * c * mu * P_s],
+                  [Z, S2, Z],
+                  [a * c * mu * P_s, Z, Z]])
+    L = Lam @ np.hstack([Z, -G_s, E_s])
+    return Q + L + L.T
+
+
+def solve_c3_descriptor(P, G, M, S, R, b1, b2, b3, mu, margin=1e-6) -> KzDescriptorResult:
+    """Smallest-trace ``Kz`` with C.3 on the whole box when the inertia is uncertain.
+
+    ``F(theta) = M(q)^-1 G(theta)`` with ``G = -D + B_u K`` affine in theta, so C.3 at the
+    corners does not cover the box. With ``w = F v``, i.e. ``M w = G v``, C.3 is a quadratic
+    form in ``(x, v, w)`` on that subspace and Finsler's lemma with one multiplier ``Lam``
+    for all corners gives an LMI affine in ``(M, G)``. Scaled by the congruence
+    ``diag(a S, S, S)`` and the row scale ``R``; ``P``, ``G`` (n, 3, 3), ``M`` (n, 3, 3) in SI.
+    """
+    import picos
+
+    c = np.sqrt(1.0 + b2**2)
+    P_s = S @ P @ S
+    G_s = R @ G @ S
+    E_s = R @ M @ S
+    S2 = S @ S
+    a = 1.0 / (c * mu * np.linalg.norm(P_s, 2))
+    prob = picos.Problem()
+    Kt = picos.SymmetricVariable("Kt", 3)
+    Lam = picos.RealVariable("Lam", (9, 3))
+    Z = np.zeros((3, 3))
+    for j in range(len(G_s)):
+        Q = picos.Constant(f"Q{j}", np.block([[-a**2 * b3**2 * S2, Z, a * c * mu * P_s],
+                                              [Z, S2, Z], [a * c * mu * P_s, Z, Z]]))
+        Bj = picos.Constant(f"B{j}", np.hstack([Z, -G_s[j], E_s[j]]))
+        KtBig = (b1 * Kt & picos.Constant(np.zeros((3, 6)))) // picos.Constant(
+            np.zeros((6, 9)))
+        L = Lam * Bj
+        prob.add_constraint(Q + KtBig + L + L.T >> margin * np.eye(9))
+    prob.add_constraint(Kt >> 0)
+    Si2 = np.linalg.inv(S2)
+    prob.set_objective("min", picos.trace(picos.Constant(Si2) * Kt))
+    status, secs = _solve(prob)
+    if Kt.value is None or Lam.value is None:
+        return KzDescriptorResult(status, None, None, a, secs)
+    K = np.array(Kt.value, dtype=float)
+    K = 0.5 * (K + K.T)
+    Si = np.linalg.inv(S)
+    Kz = Si @ K @ Si / a**2
+    return KzDescriptorResult(status, 0.5 * (Kz + Kz.T), np.array(Lam.value, float), a, secs)

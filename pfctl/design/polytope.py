@@ -19,35 +19,52 @@ from ..vessel import Vessel
 class Polytope:
     """The uncertain velocity dynamics at the corners of the parameter box.
 
-    ``theta`` rows are ``[p, q_1, ...]``; ``A[j]`` the corner matrices; ``p_index[j]`` is
-    0 at ``p_min`` and 1 at ``p_max`` (the gain W depends on the measured p only).
+    ``theta`` rows are ``[p, q_1, ...]``; ``M[j]``, ``D[j]`` the corner matrices (affine in
+    theta), ``A[j] = -M[j]^-1 D[j]`` and ``B[j] = M[j]^-1 B_u``; ``p_index[j]`` is 0 at
+    ``p_min`` and 1 at ``p_max`` (the gain W depends on the measured p only).
+    ``descriptor``: some ``q`` enters ``M``, so ``A`` is not affine in theta and the design
+    works on ``M z' = (-D + B_u K) z`` instead (docs/theory.md sec. 5.8).
     """
 
     theta: np.ndarray
+    M: np.ndarray
     D: np.ndarray
     A: np.ndarray
     B: np.ndarray
+    B_u: np.ndarray
     p_min: float
     p_max: float
     p_index: np.ndarray
     S: np.ndarray
     N: np.ndarray
+    descriptor: bool = False
 
     def scaled(self):
-        """``(A_s, B_s)`` with ``A_s = S^-1 A S``, ``B_s = S^-1 B N``."""
+        """``(A_s, B_s)`` with ``A_s = S^-1 A S``, ``B_s = S^-1 B N`` (per corner)."""
         Si = np.linalg.inv(self.S)
         return Si @ self.A @ self.S, Si @ self.B @ self.N
+
+    def scaled_descriptor(self):
+        """``(E_s, D_s)`` with ``E_s = R M S``, ``D_s = R D S``, ``R = (B_u N)^-1``.
+
+        In these units the input matrix is the identity: ``E_s z_s' = (-D_s + K_s) z_s``
+        with ``K_s = N^-1 K S``, and ``E_s^-1 (-D_s + K_s) = S^-1 (A + B K) S``.
+        """
+        R = np.linalg.inv(self.B_u @ self.N)
+        return R @ self.M @ self.S, R @ self.D @ self.S
 
 
 def polytope(vessel: Vessel, p_min: float, p_max: float) -> Polytope:
     theta = vessel.vertices(p_min, p_max)
-    qs = [theta[:, 1 + k] for k in range(len(vessel.Dq))]
-    D = vessel.D(theta[:, 0], qs if qs else None)
-    A = -vessel.Minv @ D
+    M = vessel.M_at(theta)
+    D = vessel.D_at(theta)
+    A = vessel.A_at(theta)
+    B = vessel.B_at(theta)
     S = np.diag([1.0, 1.0, 1.0 / vessel.length])
     N = np.diag(np.abs(np.linalg.inv(vessel.B_u)) @ vessel.tau_max)
     p_index = (theta[:, 0] >= p_max).astype(int)
-    return Polytope(theta, D, A, vessel.B, p_min, p_max, p_index, S, N)
+    return Polytope(theta, M, D, A, B, vessel.B_u, p_min, p_max, p_index, S, N,
+                    descriptor=vessel.inertia_uncertain)
 
 
 def interpolate_W(W_ends: np.ndarray, p, p_min: float, p_max: float) -> np.ndarray:

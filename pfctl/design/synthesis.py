@@ -40,6 +40,12 @@ class Design:
     """The Kz the control law uses (``design.kz``)."""
     attrs: dict = field(default_factory=dict)
     """alpha, b1, b2, b3, mu, region, objective, solver, status, margins, timings."""
+    M_vertices: np.ndarray | None = None
+    """``M(q)`` at each corner (n, 3, 3); None in files from before uncertain inertia
+    (then ``M`` at every corner)."""
+    certificate: dict = field(default_factory=dict)
+    """Descriptor-form certificate in scaled units (``descriptor_X3``, ``descriptor_X4``
+    (2, 3, 3), ``descriptor_Lambda`` (9, 3)); empty for the standard form."""
 
     @property
     def p_range(self) -> tuple[float, float]:
@@ -51,8 +57,13 @@ class Design:
         return np.stack([self.W[np.argmin(p)], self.W[np.argmax(p)]])
 
 
-def _recheck_c2(poly, W_ends_s, Y_s, alpha, bound, box_s):
-    """Recheck C.2 and the input bound in SI without the solver. Returns margins."""
+def _recheck_c2(poly, W_ends_s, Y_s, alpha, bound, box_s, X3_s=None, X4_s=None):
+    """Recheck C.2 and the input bound in SI without the solver. Returns margins.
+
+    The exact decay of ``F = A + B K`` is checked at every corner. In descriptor form
+    (``X3_s``, ``X4_s`` given) the corners do not bound the box, so the descriptor LMI
+    itself, which does, is rechecked too (docs/theory.md sec. 5.8).
+    """
     S, N = poly.S, poly.N
     Y = S @ Y_s @ S
     if np.linalg.eigvalsh(sym(Y)).min() <= 0:
@@ -70,6 +81,18 @@ def _recheck_c2(poly, W_ends_s, Y_s, alpha, bound, box_s):
             f"design certificate failed in SI at vertex {worst} "
             f"(theta={poly.theta[worst].tolist()}): decay {a_cert[worst]:.3e} 1/s < "
             f"required {alpha:.3e} 1/s")
+    out = {}
+    if X3_s is not None:
+        E_s, D_s = poly.scaled_descriptor()
+        lam = np.array([np.linalg.eigvalsh(lmi.descriptor_c2_matrix(
+            E_s[j], D_s[j], Y_s, W_ends_s[i], X3_s[i], X4_s[i], alpha - RECHECK_TOL))[-1]
+            for j, i in enumerate(poly.p_index)])
+        if lam.max() >= 0:
+            j = int(np.argmax(lam))
+            raise InfeasibleError(
+                f"design certificate failed: descriptor C.2 LMI at vertex {j} "
+                f"(theta={poly.theta[j].tolist()}) has eigenvalue {lam[j]:.3e} >= 0")
+        out["descriptor_c2_margin"] = float(-lam.max())
     Yi = np.linalg.inv(Y_s)
     box_ok = max(float(c @ Yi @ c) for c in box_s)
     gain = max(float(np.linalg.eigvalsh(sym(Ws @ Yi @ Ws.T))[-1]) for Ws in W_ends_s)
@@ -81,7 +104,40 @@ def _recheck_c2(poly, W_ends_s, Y_s, alpha, bound, box_s):
                               f"{np.sqrt(gain):.6g} > {bound:.6g} on the ellipsoid")
     return dict(P=P, W=W, K=K, F=F, decay_per_vertex=a_cert,
                 c2_margin=float(a_cert.min() - alpha),
-                box_in_ellipsoid=box_ok, input_gain=float(np.sqrt(gain)))
+                box_in_ellipsoid=box_ok, input_gain=float(np.sqrt(gain)), **out)
+
+
+def _solve_c3(poly, P, F, K, kc, mu, margin):
+    """C.3 for ``Kz``, standard or descriptor form, rechecked in SI.
+
+    Returns ``(Kz, status, seconds, margins, certificate)``: ``margins`` are the exact
+    C.3 eigenvalues at the corners; ``certificate`` the descriptor data (or empty).
+    """
+    if not poly.descriptor:
+        kz = lmi.solve_c3(P @ F, kc.b1, kc.b2, kc.b3, mu, margin)
+        if kz.Kz is None:
+            raise InfeasibleError(f"C.3 (Kz) failed (solver: {kz.status})")
+        return kz.Kz, kz.status, kz.seconds, c3_margin(kz.Kz, P, F, kc.b1, kc.b2, kc.b3,
+                                                       mu), {}
+    G = -poly.D + poly.B_u @ K
+    R = np.linalg.inv(poly.B_u @ poly.N)
+    kz = lmi.solve_c3_descriptor(P, G, poly.M, poly.S, R, kc.b1, kc.b2, kc.b3, mu, margin)
+    if kz.Kz is None:
+        raise InfeasibleError(f"C.3 (Kz) failed in descriptor form (solver: {kz.status}); "
+                              "shrink the inertia uncertainty, lower design.mu or widen R_y")
+    S = poly.S
+    Kt = kz.a**2 * S @ kz.Kz @ S
+    lam = np.array([np.linalg.eigvalsh(lmi.descriptor_c3_matrix(
+        Kt, kz.Lam, R @ Mj @ S, R @ Gj @ S, S @ P @ S, S @ S, kz.a, kc.b1, kc.b2, kc.b3,
+        mu))[0] for Mj, Gj in zip(poly.M, G)])
+    if lam.min() <= 0:
+        j = int(np.argmin(lam))
+        raise InfeasibleError(f"C.3 certificate failed: descriptor LMI at vertex {j} has "
+                              f"eigenvalue {lam[j]:.3e} <= 0")
+    cert = dict(descriptor_Lambda=kz.Lam, c3_scale_a=float(kz.a),
+                descriptor_c3_margin=float(lam.min()))
+    return kz.Kz, kz.status, kz.seconds, c3_margin(kz.Kz, P, F, kc.b1, kc.b2, kc.b3,
+                                                   mu), cert
 
 
 def synthesize(spec: Spec) -> Design:
@@ -92,6 +148,7 @@ def synthesize(spec: Spec) -> Design:
     law = KinematicLaw.from_spec(spec.guidance)
     poly = polytope(ves, d.parameter.min, d.parameter.max)
     A_s, B_s = poly.scaled()
+    E_s, Dd_s = poly.scaled_descriptor()
     box_s = lmi.box_corners(d.input_bound.velocity_error) @ np.linalg.inv(poly.S).T
     f = d.input_bound.fraction
     solves = 0
@@ -99,13 +156,18 @@ def synthesize(spec: Spec) -> Design:
 
     def attempt(alpha, bound):
         nonlocal solves, seconds
-        res = lmi.solve_c2(A_s, B_s, poly.p_index, alpha, box_s, bound, d.margin)
+        if poly.descriptor:
+            res = lmi.solve_c2_descriptor(E_s, Dd_s, poly.p_index, alpha, box_s, bound,
+                                          d.margin)
+        else:
+            res = lmi.solve_c2(A_s, B_s, poly.p_index, alpha, box_s, bound, d.margin)
         solves += 1
         seconds += res.seconds
         if res.Y is None:
             return res, None
         try:
-            return res, _recheck_c2(poly, res.W, res.Y, alpha, res.bound, box_s)
+            return res, _recheck_c2(poly, res.W, res.Y, alpha, res.bound, box_s,
+                                    res.X3, res.X4)
         except InfeasibleError:
             return res, None
 
@@ -139,17 +201,15 @@ def synthesize(spec: Spec) -> Design:
 
     kc = c1_constants(law, path.max_curvature, d.R_y, d.R_s)
     P, F = chk["P"], chk["F"]
-    kz = lmi.solve_c3(P @ F, kc.b1, kc.b2, kc.b3, d.mu, d.margin)
-    seconds += kz.seconds
-    if kz.Kz is None:
-        raise InfeasibleError(f"C.3 (Kz) failed (solver: {kz.status})")
-    c3 = c3_margin(kz.Kz, P, F, kc.b1, kc.b2, kc.b3, d.mu)
+    Kz, kz_status, kz_seconds, c3, c3_cert = _solve_c3(poly, P, F, chk["K"], kc, d.mu,
+                                                       d.margin)
+    seconds += kz_seconds
     if c3.min() <= 0:
         j = int(np.argmin(c3))
         raise InfeasibleError(f"C.3 certificate failed in SI at vertex {j}: "
                               f"smallest eigenvalue {c3[j]:.3e}")
     if d.kz.mode == "c3":
-        Kz_law = d.kz.scale * kz.Kz
+        Kz_law = d.kz.scale * Kz
     elif d.kz.mode == "zero":
         Kz_law = np.zeros((3, 3))
     else:
@@ -160,7 +220,8 @@ def synthesize(spec: Spec) -> Design:
         R_y=kc.R_y, R_s=kc.R_s, ddelta_max=kc.ddelta_max,
         kappa_max=path.max_curvature,
         objective=d.objective, solver=f"picos+{lmi.SOLVER}", status=str(res.status),
-        kz_status=str(kz.status), kz_mode=d.kz.mode,
+        kz_status=str(kz_status), kz_mode=d.kz.mode,
+        c2_form="descriptor" if poly.descriptor else "standard",
         margin_c2=chk["c2_margin"], margin_c3=float(c3.min()),
         decay_per_vertex=chk["decay_per_vertex"].tolist(),
         input_bound=float(res.bound), input_gain=chk["input_gain"],
@@ -169,5 +230,14 @@ def synthesize(spec: Spec) -> Design:
         velocity_error_box=list(d.input_bound.velocity_error),
         scaling_S=np.diag(poly.S).tolist(), scaling_N=np.diag(poly.N).tolist(),
     )
+    if poly.descriptor:
+        attrs.update(descriptor_c2_margin=chk["descriptor_c2_margin"],
+                     descriptor_c3_margin=c3_cert["descriptor_c3_margin"],
+                     c3_scale_a=c3_cert["c3_scale_a"])
+        certificate = dict(descriptor_X3=res.X3, descriptor_X4=res.X4,
+                           descriptor_Lambda=c3_cert["descriptor_Lambda"])
+    else:
+        certificate = {}
     return Design(M=ves.M, B_u=ves.B_u, B=ves.B, vertices=poly.theta, D=poly.D, A=poly.A,
-                  W=chk["W"], K=chk["K"], P=P, Kz=kz.Kz, Kz_law=Kz_law, attrs=attrs)
+                  W=chk["W"], K=chk["K"], P=P, Kz=Kz, Kz_law=Kz_law, attrs=attrs,
+                  M_vertices=poly.M, certificate=certificate)

@@ -232,7 +232,7 @@ def spec_from_mapping(data, source: str | None = None) -> Spec:
     except SpecError as exc:
         raise SpecError(exc.path, exc.message, source) from None
     try:
-        return Spec.model_validate(_tuplify(data))
+        spec = Spec.model_validate(_tuplify(data))
     except ValidationError as exc:
         errors = exc.errors()
         # An unknown key explains a "missing" one next to it (a typo): report it first.
@@ -269,6 +269,21 @@ def spec_from_mapping(data, source: str | None = None) -> Spec:
         if len(errors) > 1:
             text += f" (and {len(errors) - 1} more problem(s))"
         raise SpecError(loc, " ".join(text.split()), source) from None
+    _check_model(spec, source)
+    return spec
+
+
+def _check_model(spec: Spec, source: str | None) -> None:
+    """Checks that need the built model, not just the spec's fields: the inertia stays
+    positive definite over the uncertainty box (the supply vessel's M is built in)."""
+    if not any(u.M_coef is not None for u in spec.vessel.uncertainty):
+        return
+    from ..vessel import from_spec
+
+    try:
+        from_spec(spec.vessel)
+    except SpecError as exc:
+        raise SpecError(exc.path, exc.message, source) from None
 
 
 def _kind(value) -> str:

@@ -52,10 +52,13 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None) -> list[
     """Every check the files support. ``A_of_theta`` overrides the vessel model's A."""
     ves = vessel_mod.from_spec(spec.vessel)
     A_of_theta = A_of_theta or ves.A_at
+    B_of_theta = ves.B_at if ves.inertia_uncertain else None
     v = spec.verify
-    grid = parameter_grid(design, v.grid_points, ves.q_range)
+    grid = parameter_grid(design, v.grid_points, ves.q_range,
+                          v.q_points if ves.inertia_uncertain else 2)
     law = KinematicLaw.from_spec(spec.guidance)
-    checks = [check_c2(design, A_of_theta, grid), check_c3(design, A_of_theta, grid),
+    checks = [check_c2(design, A_of_theta, grid, B_of_theta),
+              check_c3(design, A_of_theta, grid, B_of_theta),
               check_c1(law, design.attrs, v.samples, v.seed),
               check_identity(law, design.attrs, v.samples, v.seed)]
     if sim is not None:
@@ -67,7 +70,8 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None) -> list[
         attrs["model_mismatch_max"] = model_mismatch(spec, sim, design.P)
         attrs["current_phi_dot_max"] = current_phi_dot_mismatch(
             spec, sim, law, paths_mod.from_spec(spec.path))
-        checks.append(check_trajectory(sim, attrs, design, spec, A_of_theta, grid))
+        checks.append(check_trajectory(sim, attrs, design, spec, A_of_theta, grid,
+                                        B_of_theta))
         checks.append(check_derivative(sim, v.derivative_rtol))
         checks.append(performance(sim, attrs))
     return checks

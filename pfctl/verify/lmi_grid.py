@@ -1,8 +1,10 @@
 """C.2 and C.3 rechecked on a dense parameter grid, with numpy only (no solver).
 
-``K(p)`` is interpolated exactly as the controller does, and ``A(p)`` comes from the
-vessel model (a callable), not from the vertex matrices, so a model that is not affine in
-``p`` between the vertices is caught here.
+``K(p)`` is interpolated exactly as the controller does, and ``A(theta)`` (and ``B(theta)``
+when the inertia is uncertain) come from the vessel model (callables), not from the vertex
+matrices, so a model that is not affine in the parameters between the vertices is caught
+here: with an uncertain inertia ``A = -M(q)^-1 D`` is not, and the grid takes interior
+``q`` points too.
 """
 
 from __future__ import annotations
@@ -15,29 +17,32 @@ from ..design.polytope import c3_margin, decay_certified, interpolate_W
 from .checks import FAIL, PASS, Check
 
 
-def parameter_grid(design, n: int, q_range=()) -> np.ndarray:
-    """Rows ``[p, q...]``: ``n`` points in p (plus the vertices), q at its box corners."""
+def parameter_grid(design, n: int, q_range=(), q_points: int = 2) -> np.ndarray:
+    """Rows ``[p, q...]``: ``n`` points in p (plus the vertices); ``q_points`` per
+    uncertain scalar (2: its box corners; more: evenly spaced, corners included)."""
     p_min, p_max = design.p_range
     p = np.union1d(np.linspace(p_min, p_max, n), design.vertices[:, 0])
-    qs = list(itertools.product(*q_range)) if q_range else [()]
+    axes = [np.linspace(lo, hi, max(q_points, 2)) for lo, hi in q_range]
+    qs = list(itertools.product(*axes)) if axes else [()]
     return np.array([(pi,) + tuple(q) for pi in p for q in qs], dtype=float)
 
 
-def closed_loop_F(design, A_of_theta, theta):
-    """``F(theta) = A(theta) + B K(p)`` on the grid rows."""
+def closed_loop_F(design, A_of_theta, theta, B_of_theta=None):
+    """``F(theta) = A(theta) + B(theta) K(p)`` on the grid rows (``B`` fixed if None)."""
     p_min, p_max = design.p_range
     K = interpolate_W(design.W_ends(), theta[:, 0], p_min, p_max) @ design.P
-    return A_of_theta(theta) + design.B @ K
+    B = design.B if B_of_theta is None else B_of_theta(theta)
+    return A_of_theta(theta) + B @ K
 
 
-def check_c2(design, A_of_theta, theta) -> Check:
+def check_c2(design, A_of_theta, theta, B_of_theta=None) -> Check:
     name = "C.2 vertex LMI on grid"
     P = design.P
     w = np.linalg.eigvalsh(0.5 * (P + P.T))
     if w.min() <= 0 or not np.allclose(P, P.T, rtol=1e-8, atol=0):
         return Check(name, FAIL, float(w.min() / w.max()), "P",
                      "P is not symmetric positive definite", {"P_eigs": w.tolist()})
-    F = closed_loop_F(design, A_of_theta, theta)
+    F = closed_loop_F(design, A_of_theta, theta, B_of_theta)
     a = decay_certified(F, P)
     j = int(np.argmin(a))
     alpha = float(design.attrs.get("alpha", 0.0))
@@ -49,10 +54,10 @@ def check_c2(design, A_of_theta, theta) -> Check:
                  {"worst_decay": float(a[j]), "alpha": alpha, "points": len(theta)})
 
 
-def check_c3(design, A_of_theta, theta) -> Check:
+def check_c3(design, A_of_theta, theta, B_of_theta=None) -> Check:
     name = "C.3 Kz Schur LMI on grid"
     at = design.attrs
-    F = closed_loop_F(design, A_of_theta, theta)
+    F = closed_loop_F(design, A_of_theta, theta, B_of_theta)
     m = c3_margin(design.Kz, design.P, F, at["b1"], at["b2"], at["b3"], at["mu"])
     j = int(np.argmin(m))
     where = "p=" + ", ".join(f"{v:.4g}" for v in theta[j])

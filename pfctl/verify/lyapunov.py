@@ -72,7 +72,8 @@ def intervals(mask: np.ndarray, t: np.ndarray) -> list[tuple[float, float]]:
     return out
 
 
-def check_trajectory(sim: dict, sim_attrs: dict, design, spec, A_of_theta, grid) -> Check:
+def check_trajectory(sim: dict, sim_attrs: dict, design, spec, A_of_theta, grid,
+                     B_of_theta=None) -> Check:
     """The along-trajectory ``V1`` check, certified or bounded as the case requires."""
     from .lmi_grid import closed_loop_F
 
@@ -122,7 +123,7 @@ def check_trajectory(sim: dict, sim_attrs: dict, design, spec, A_of_theta, grid)
                      {"tolerance": tol, **sat_info})
     # bounded case: weighted norms X = |(s1, y1, e/sqrt(gamma))| (V = X^2/2) and
     # Z = |P^1/2 z| (mu Z^2 = mu z^T P z), so that V1 = X^2/2 + mu Z^2 exactly.
-    F = closed_loop_F(design, A_of_theta, grid)
+    F = closed_loop_F(design, A_of_theta, grid, B_of_theta)
     P, Kz, mu = design.P, design.Kz_law, float(at["mu"])
     w, U = np.linalg.eigh(P)
     Ph, Pmh = U @ np.diag(np.sqrt(w)) @ U.T, U @ np.diag(1 / np.sqrt(w)) @ U.T
