@@ -5,7 +5,11 @@
 # Because q enters the inertia M, the closed loop M(q)^-1 (-D + B_u K) is not affine in q
 # and the corners of the box do not bound it. pfctl then designs C.2 and C.3 in descriptor
 # form, M z' = (-D + B_u K) z, which is affine in (M, D): the corners do bound that
-# (docs/theory.md sec. 5.4). `pfctl verify` checks C.2 and C.3 on a grid with interior q.
+# (docs/theory.md sec. 5.8). `pfctl verify` rechecks that certificate from the file and
+# checks C.2 and C.3 on a grid with interior q. What is certified: C.2 and C.3 on the whole
+# box; V1dot <= 0 along the run for the plant at the nominal q (the run below). A plant
+# elsewhere in the box (plant: {model: truth, M_scale: ...}) gets verify's bounded verdict,
+# because the feedforward uses the nominal M and D.
 #
 # The numbers (Fossen's MSS supply vessel, SI): added mass a11 = 7.644e5 kg,
 # a22 = 5.341e6 kg, a23 = -3.402e7 kg m, a33 = 2.275e9 kg m^2; yaw damping

@@ -408,9 +408,9 @@ class VerifySpec(_Frozen):
     grid_points: Annotated[int, Field(ge=2, le=1_000_000)] = 1001
     """Grid points per scheduled parameter for C.2 and C.3."""
     q_points: Annotated[int, Field(ge=2, le=1001)] = 5
-    """Grid points per uncertain scalar that enters ``M`` (evenly spaced, corners
-    included). Scalars entering only ``D`` are checked at their corners, which suffice:
-    C.2 and C.3 are convex in ``F``, and ``F`` is then affine in them."""
+    """Grid points per uncertain scalar (evenly spaced, corners included) when some
+    scalar enters ``M``. When none does, every scalar is checked at its corners, which
+    suffice: C.2 and C.3 are convex in ``F``, and ``F`` is then affine in them."""
     samples: Annotated[int, Field(ge=10, le=10_000_000)] = 20000
     """Random states for C.1 and the identity V_dot = W + L z."""
     seed: Annotated[int, Field(ge=0)] = 0
@@ -419,6 +419,10 @@ class VerifySpec(_Frozen):
     """Relative tolerance on V1dot <= 0 along the trajectory (of the largest term)."""
     derivative_rtol: PosFloat = 2e-2
     """Tolerance for recorded V1dot against the numerical derivative of V1."""
+
+
+MAX_GRID = 5_000_000
+"""Largest verify grid (points of the parameter box) a spec may ask for."""
 
 
 class Spec(_Frozen):
@@ -440,4 +444,12 @@ class Spec(_Frozen):
                 f"[{d.parameter.min}, {d.parameter.max}]")
         if math.hypot(g.u_d, g.v_d) <= 0:
             raise ValueError("desired speed must be > 0")
+        unc = self.vessel.uncertainty
+        per_q = self.verify.q_points if any(u.M_coef is not None for u in unc) else 2
+        n = self.verify.grid_points * per_q ** len(unc)
+        if n > MAX_GRID:
+            raise ValueError(
+                f"the verify grid would have {n} points (verify.grid_points x "
+                f"verify.q_points^{len(unc)}); expected at most {MAX_GRID}: lower "
+                "verify.grid_points or verify.q_points")
         return self

@@ -59,6 +59,7 @@ from pydantic import (BaseModel, ConfigDict, Discriminator, Field, Tag, Validati
 
 from . import __version__
 from .errors import InfeasibleError, InputError, SpecError
+from .io.yamlspec import check_model
 from .spec import Spec
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
@@ -504,11 +505,17 @@ def expand(study: Study) -> list[Scenario]:
                 vals[p.key] = v
             try:
                 spec = Spec.model_validate(data)
+                check_model(spec)
             except ValidationError as exc:
                 loc, msg = _validation_text(exc)
                 out.append(Scenario(len(out), vals, None,
                                     scenario_hash(json.loads(canonical_json(data))), "",
                                     invalid=f"{loc}: {msg}"))
+                continue
+            except SpecError as exc:
+                out.append(Scenario(len(out), vals, None,
+                                    scenario_hash(json.loads(canonical_json(data))), "",
+                                    invalid=f"{exc.path}: {exc.message}"))
                 continue
             out.append(Scenario(len(out), vals, spec, scenario_hash(spec), design_hash(spec)))
     seen = {}
@@ -536,11 +543,16 @@ def _describe(values: dict) -> str:
 
 def _validate(data: dict, where: str, src: str, values: dict) -> Spec:
     try:
-        return Spec.model_validate(data)
+        spec = Spec.model_validate(data)
+        check_model(spec)
+        return spec
     except ValidationError as exc:
         loc, msg = _validation_text(exc)
         raise SpecError(where, f"{_describe(values)} gives an invalid spec: {loc}: {msg}",
                         src) from None
+    except SpecError as exc:
+        raise SpecError(where, f"{_describe(values)} gives an invalid spec: {exc.path}: "
+                        f"{exc.message}", src) from None
 
 
 def spec_yaml(spec: Spec) -> str:
@@ -566,7 +578,9 @@ def design_task(spec: Spec):
 def _coarse(spec: Spec) -> Spec:
     """The spec with the cheapest verify grid: the trajectory checks only need the grid
     for ``min lambda(Q)`` and ``max |P F|`` over the parameter box, and ``F`` is affine
-    in the parameters, so they are attained at the box corners, which every grid holds."""
+    in ``p`` (and in every ``q`` when none enters ``M``), so they are attained at the ends
+    of ``p``, which every grid holds. With ``q`` in ``M`` the interior ``q`` values
+    (``verify.q_points``) are kept."""
     v = spec.verify.model_copy(update={"grid_points": 2, "samples": 10})
     return spec.model_copy(update={"verify": v})
 

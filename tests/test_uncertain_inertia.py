@@ -10,17 +10,21 @@ certificate is refused; and a plain corner check is shown not to be a certificat
 
 from pathlib import Path
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from pfctl import vessel as vessel_mod
 from pfctl.design import lmi
-from pfctl.design.polytope import c3_margin, decay_certified, interpolate_W, polytope
+from pfctl.design.polytope import (c3_margin, decay_certified, descriptor_c3_matrix,
+                                   interpolate_W, polytope)
 from pfctl.design.synthesis import _recheck_c2, synthesize
 from pfctl.errors import InfeasibleError, SpecError
 from pfctl.io import hdf5
-from pfctl.io.yamlspec import load_spec, spec_from_mapping
-from pfctl.verify.lmi_grid import check_c2, check_c3, parameter_grid
+from pfctl.io.yamlspec import load_spec
+from pfctl.verify import verify_run
+from pfctl.verify.lmi_grid import check_c2, check_c3, check_descriptor, parameter_grid
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "uncertain_inertia.yaml"
@@ -179,7 +183,7 @@ def test_c3_descriptor_certificate_is_rechecked(uncertain):
     G = -poly.D + poly.B_u @ d.K
 
     def smallest(Kt_, Lam):
-        return min(np.linalg.eigvalsh(lmi.descriptor_c3_matrix(
+        return min(np.linalg.eigvalsh(descriptor_c3_matrix(
             Kt_, Lam, R @ Mj @ S, R @ Gj @ S, S @ d.P @ S, S @ S, a, at["b1"], at["b2"],
             at["b3"], at["mu"]))[0] for Mj, Gj in zip(poly.M, G))
 
@@ -245,3 +249,94 @@ def test_spec_M_is_the_value_at_q_zero(make_spec, circle_spec_dict):
     np.testing.assert_allclose(ves.M, base + 0.5 * dM)
     np.testing.assert_allclose(ves.M_at(np.array([[1.0, 2.0]]))[0], base + 2.0 * dM)
     np.testing.assert_allclose(ves.B_at(np.array([[1.0, 0.0]]))[0], np.linalg.inv(base))
+
+
+# A custom vessel with one scalar in both M and D (found by a random search in review):
+# the standard-form design, certified exactly at the two corners, is unstable inside.
+T35 = {"M": [[6.6525, 3.5042, 1.3756], [3.5042, 3.0086, 0.2031], [1.3756, 0.2031, 2.2775]],
+       "M_coef": [[-1.0264, -0.4086, 1.1562], [-0.4086, 0.0665, 1.5141],
+                  [1.1562, 1.5141, -0.2172]],
+       "D0": [[1.202, 1.1434, 0.6537], [-0.0515, 1.5347, -1.7477], [0.1559, -0.6917, 1.8681]],
+       "D_coef": [[0.671, 0.82, 0.719], [2.2551, 1.1651, -0.7461],
+                  [-0.8183, 2.3282, -0.6633]]}
+
+
+def _t35_spec(make_spec, circle_spec_dict, B_u=None):
+    d = circle_spec_dict
+    d["vessel"] = {"model": "custom", "M": T35["M"], "D0": T35["D0"],
+                   "D1": [[0.0] * 3] * 3, "tau_max": [3.0, 3.0, 3.0],
+                   "uncertainty": [{"name": "q", "M_coef": T35["M_coef"],
+                                    "D_coef": T35["D_coef"], "min": -1.0, "max": 1.0,
+                                    "nominal": 0.0}]}
+    if B_u is not None:
+        d["vessel"]["B_u"] = B_u
+    d["design"]["input_bound"] = {"fraction": 0.8, "velocity_error": [0.5, 0.5, 0.5]}
+    return make_spec(d)
+
+
+def _interior_decay(ves, P, W_ends, p_range):
+    th = np.array([(p, q) for p in np.linspace(*p_range, 11)
+                   for q in np.linspace(*ves.q_range[0], 201)])
+    K = interpolate_W(W_ends, th[:, 0], *p_range) @ P
+    F = np.linalg.solve(ves.M_at(th), -ves.D_at(th) + ves.B_u @ K)
+    return decay_certified(F, P).min()
+
+
+def test_standard_form_fails_inside_where_descriptor_form_holds(make_spec, circle_spec_dict):
+    spec = _t35_spec(make_spec, circle_spec_dict)
+    ves = vessel_mod.from_spec(spec.vessel)
+    d = synthesize(spec)
+    assert d.attrs["c2_form"] == "descriptor"
+    assert _interior_decay(ves, d.P, d.W_ends(), d.p_range) >= d.attrs["alpha"] - 1e-6
+    # The standard form on the corner matrices, with the exact corner recheck, at the
+    # decay the descriptor design reached: certified at the corners, unstable inside.
+    poly = polytope(ves, *d.p_range)
+    A_s, B_s = poly.scaled()
+    box = lmi.box_corners(spec.design.input_bound.velocity_error) @ np.linalg.inv(poly.S).T
+    alpha = d.attrs["alpha"]
+    r = lmi.solve_c2(A_s, B_s, poly.p_index, alpha, box, spec.design.input_bound.fraction)
+    chk = _recheck_c2(poly, r.W, r.Y, alpha, spec.design.input_bound.fraction, box)
+    W_ends = poly.N @ r.W @ poly.S
+    assert decay_certified(chk["F"], chk["P"]).min() >= alpha - 1e-6  # corners: fine
+    assert _interior_decay(ves, chk["P"], W_ends, d.p_range) < 0  # inside: unstable
+    # verify's grid (interior q) sees it too.
+    bad = replace(d, W=chk["W"], K=chk["K"], P=chk["P"])
+    grid = parameter_grid(bad, 11, ves.q_range, 21)
+    assert check_c2(bad, ves.A_at, grid, ves.B_at).status == "fail"
+
+
+def test_input_matrix_other_than_identity(make_spec, circle_spec_dict):
+    """``R = (B_u N)^-1`` in the scaled descriptor data: with ``B_u = I`` a slip to
+    ``N^-1`` would go unnoticed."""
+    B_u = [[1.0, 0.3, 0.0], [0.0, 0.8, 0.2], [0.1, 0.0, 1.2]]
+    spec = _t35_spec(make_spec, circle_spec_dict, B_u=B_u)
+    ves = vessel_mod.from_spec(spec.vessel)
+    d = synthesize(spec)
+    assert _interior_decay(ves, d.P, d.W_ends(), d.p_range) >= d.attrs["alpha"] - 1e-6
+    assert check_descriptor(d).status == "pass"
+
+
+def test_verify_run_uses_the_uncertain_input_matrix(uncertain):
+    spec, _, d = uncertain
+    ves = vessel_mod.from_spec(spec.vessel)
+    by = {c.name: c for c in verify_run(spec, d)}
+    grid = parameter_grid(d, spec.verify.grid_points, ves.q_range, spec.verify.q_points)
+    right = check_c2(d, ves.A_at, grid, ves.B_at)
+    assert by["C.2 vertex LMI on grid"].margin == pytest.approx(right.margin, rel=1e-12)
+    assert by["descriptor certificate"].status == "pass"
+
+
+def test_verify_refuses_a_tampered_descriptor_certificate(uncertain, tmp_path, edit_h5,
+                                                          cli):
+    spec, text, d = uncertain
+    run = tmp_path / "run"
+    run.mkdir()
+    hdf5.write_design(run / "design.h5", d, text)
+    with edit_h5(run / "design.h5") as f:
+        f["design/descriptor_X3"][...] = -f["design/descriptor_X3"][...]
+    back, _ = hdf5.read_design(run / "design.h5")
+    chk = check_descriptor(back)
+    assert chk.status == "fail" and chk.margin < 0
+    r = cli("verify", run)
+    assert r.exit_code == 1, r.output
+    assert "descriptor certificate" in r.output

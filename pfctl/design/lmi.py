@@ -124,12 +124,6 @@ def solve_c2_descriptor(E_s, D_s, p_index, alpha, box_s, bound=None,
                    X4=np.stack([np.array(x.value, float) for x in X4]))
 
 
-def descriptor_c2_matrix(E, D, Y, W, X3, X4, alpha) -> np.ndarray:
-    """The symmetric 6x6 matrix of :func:`solve_c2_descriptor` at one corner (numpy)."""
-    L = np.block([[X3, X4], [(-D + alpha * E) @ Y + W - E @ X3, -E @ X4]])
-    return L + L.T
-
-
 def _box_and_bound(prob, Y, W, box_s, bound):
     """Box inside the ellipsoid ``E(Y)`` and ``|K z| <= f`` on it; returns ``t = f^2``."""
     import picos
@@ -199,22 +193,6 @@ class KzDescriptorResult:
     a: float
     """Scale of the x block (see :func:`descriptor_c3_matrix`)."""
     seconds: float
-
-
-def descriptor_c3_matrix(Kt, Lam, E_s, G_s, P_s, S2, a, b1, b2, b3, mu) -> np.ndarray:
-    """The symmetric 9x9 matrix of C.3 in descriptor form at one corner (numpy).
-
-    ``[[b1 Kt - a^2 b3^2 S^2, 0, a c mu P_s], [0, S^2, 0], [a c mu P_s, 0, 0]]
-    + He(Lam [0, -G_s, E_s])``, ``c = sqrt(1 + b2^2)``; positive definite implies C.3 at
-    that corner's ``F = M^-1 G`` (Finsler's lemma; docs/theory.md sec. 5.8).
-    """
-    c = np.sqrt(1.0 + b2**2)
-    Z = np.zeros((3, 3))
-    Q = np.block([[b1 * Kt - a**2 * b3**2 * S2, Z, a * c * mu * P_s],
-                  [Z, S2, Z],
-                  [a * c * mu * P_s, Z, Z]])
-    L = Lam @ np.hstack([Z, -G_s, E_s])
-    return Q + L + L.T
 
 
 def solve_c3_descriptor(P, G, M, S, R, b1, b2, b3, mu, margin=1e-6) -> KzDescriptorResult:

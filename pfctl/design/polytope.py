@@ -114,3 +114,55 @@ def c3_margin(Kz, P, F, b1, b2, b3, mu) -> np.ndarray:
     Mbig[:, 3:, :3] = np.swapaxes(off, -1, -2)
     Mbig[:, 3:, 3:] = np.eye(3)
     return np.linalg.eigvalsh(sym(Mbig))[:, 0]
+
+
+def descriptor_c2_matrix(E, D, Y, W, X3, X4, alpha) -> np.ndarray:
+    """The symmetric 6x6 matrix of ``lmi.solve_c2_descriptor`` at one corner (scaled units).
+
+    Negative definite: C.2 with decay ``alpha`` holds there (docs/theory.md sec. 5.8).
+    """
+    L = np.block([[X3, X4], [(-D + alpha * E) @ Y + W - E @ X3, -E @ X4]])
+    return L + L.T
+
+
+def descriptor_c3_matrix(Kt, Lam, E_s, G_s, P_s, S2, a, b1, b2, b3, mu) -> np.ndarray:
+    """The symmetric 9x9 matrix of C.3 in descriptor form at one corner (numpy).
+
+    ``[[b1 Kt - a^2 b3^2 S^2, 0, a c mu P_s], [0, S^2, 0], [a c mu P_s, 0, 0]]
+    + He(Lam [0, -G_s, E_s])``, ``c = sqrt(1 + b2^2)``; positive definite implies C.3 at
+    that corner's ``F = M^-1 G`` (Finsler's lemma; docs/theory.md sec. 5.8).
+    """
+    c = np.sqrt(1.0 + b2**2)
+    Z = np.zeros((3, 3))
+    Q = np.block([[b1 * Kt - a**2 * b3**2 * S2, Z, a * c * mu * P_s],
+                  [Z, S2, Z],
+                  [a * c * mu * P_s, Z, Z]])
+    L = Lam @ np.hstack([Z, -G_s, E_s])
+    return Q + L + L.T
+
+
+def descriptor_c2_eigs(M, D, B_u, S, N, p_index, Y_s, W_ends_s, X3_s, X4_s,
+                       alpha) -> np.ndarray:
+    """Largest eigenvalue of the descriptor C.2 matrix at each corner (< 0: it holds).
+
+    ``M``, ``D`` (n, 3, 3) in SI; ``Y_s``, ``W_ends_s``, ``X3_s``, ``X4_s`` scaled
+    (sec. 5.1, 5.8). Used by the design's recheck and by ``verify`` on the stored file.
+    """
+    R = np.linalg.inv(B_u @ N)
+    E_s, D_s = R @ M @ S, R @ D @ S
+    return np.array([np.linalg.eigvalsh(descriptor_c2_matrix(
+        E_s[j], D_s[j], Y_s, W_ends_s[i], X3_s[i], X4_s[i], alpha))[-1]
+        for j, i in enumerate(p_index)])
+
+
+def descriptor_c3_eigs(M, G, B_u, S, N, P, Kz, Lam, a, b1, b2, b3, mu) -> np.ndarray:
+    """Smallest eigenvalue of the descriptor C.3 matrix at each corner (> 0: it holds).
+
+    ``M``, ``G = -D + B_u K`` (n, 3, 3), ``P`` and ``Kz`` in SI; ``Lam`` and ``a`` as
+    returned by ``lmi.solve_c3_descriptor``.
+    """
+    R = np.linalg.inv(B_u @ N)
+    Kt = a**2 * S @ Kz @ S
+    return np.array([np.linalg.eigvalsh(descriptor_c3_matrix(
+        Kt, Lam, R @ Mj @ S, R @ Gj @ S, S @ P @ S, S @ S, a, b1, b2, b3, mu))[0]
+        for Mj, Gj in zip(M, G)])

@@ -14,7 +14,8 @@ from ..errors import InfeasibleError
 from ..guidance import KinematicLaw, c1_constants
 from ..spec import Spec
 from . import lmi
-from .polytope import c3_margin, decay_certified, polytope, sym
+from .polytope import (c3_margin, decay_certified, descriptor_c2_eigs, descriptor_c3_eigs,
+                       polytope, sym)
 
 RECHECK_TOL = 1e-6
 """Allowed shortfall of a rechecked decay rate against the one asked for [1/s]."""
@@ -43,6 +44,9 @@ class Design:
     M_vertices: np.ndarray | None = None
     """``M(q)`` at each corner (n, 3, 3); None in files from before uncertain inertia
     (then ``M`` at every corner)."""
+    B_vertices: np.ndarray | None = None
+    """``B(q) = M(q)^-1 B_u`` at each corner (n, 3, 3): ``F = A + B_vertices K`` there.
+    ``B`` is the nominal one, the controller's."""
     certificate: dict = field(default_factory=dict)
     """Descriptor-form certificate in scaled units (``descriptor_X3``, ``descriptor_X4``
     (2, 3, 3), ``descriptor_Lambda`` (9, 3)); empty for the standard form."""
@@ -83,10 +87,8 @@ def _recheck_c2(poly, W_ends_s, Y_s, alpha, bound, box_s, X3_s=None, X4_s=None):
             f"required {alpha:.3e} 1/s")
     out = {}
     if X3_s is not None:
-        E_s, D_s = poly.scaled_descriptor()
-        lam = np.array([np.linalg.eigvalsh(lmi.descriptor_c2_matrix(
-            E_s[j], D_s[j], Y_s, W_ends_s[i], X3_s[i], X4_s[i], alpha - RECHECK_TOL))[-1]
-            for j, i in enumerate(poly.p_index)])
+        lam = descriptor_c2_eigs(poly.M, poly.D, poly.B_u, S, N, poly.p_index, Y_s,
+                                 W_ends_s, X3_s, X4_s, alpha - RECHECK_TOL)
         if lam.max() >= 0:
             j = int(np.argmax(lam))
             raise InfeasibleError(
@@ -125,11 +127,8 @@ def _solve_c3(poly, P, F, K, kc, mu, margin):
     if kz.Kz is None:
         raise InfeasibleError(f"C.3 (Kz) failed in descriptor form (solver: {kz.status}); "
                               "shrink the inertia uncertainty, lower design.mu or widen R_y")
-    S = poly.S
-    Kt = kz.a**2 * S @ kz.Kz @ S
-    lam = np.array([np.linalg.eigvalsh(lmi.descriptor_c3_matrix(
-        Kt, kz.Lam, R @ Mj @ S, R @ Gj @ S, S @ P @ S, S @ S, kz.a, kc.b1, kc.b2, kc.b3,
-        mu))[0] for Mj, Gj in zip(poly.M, G)])
+    lam = descriptor_c3_eigs(poly.M, G, poly.B_u, poly.S, poly.N, P, kz.Kz, kz.Lam, kz.a,
+                             kc.b1, kc.b2, kc.b3, mu)
     if lam.min() <= 0:
         j = int(np.argmin(lam))
         raise InfeasibleError(f"C.3 certificate failed: descriptor LMI at vertex {j} has "
@@ -240,4 +239,4 @@ def synthesize(spec: Spec) -> Design:
         certificate = {}
     return Design(M=ves.M, B_u=ves.B_u, B=ves.B, vertices=poly.theta, D=poly.D, A=poly.A,
                   W=chk["W"], K=chk["K"], P=P, Kz=Kz, Kz_law=Kz_law, attrs=attrs,
-                  M_vertices=poly.M, certificate=certificate)
+                  M_vertices=poly.M, B_vertices=poly.B, certificate=certificate)

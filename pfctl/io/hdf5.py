@@ -3,7 +3,7 @@
 Layouts are contracts other tools read:
 
 - ``design.h5``: group ``/design`` with datasets ``M, B_u, B, vertices, D, A, W, K, P, Kz,
-  Kz_law, M_vertices`` (+ ``descriptor_X3, descriptor_X4, descriptor_Lambda`` for a design
+  Kz_law, M_vertices, B_vertices`` (+ ``descriptor_X3, descriptor_X4, descriptor_Lambda`` for a design
   with uncertain inertia) and attributes (alpha, b1, b2, b3, mu, region, objective, solver, status,
   margins, solve time, ``spec_yaml``, ``spec_sha256``, ``pfctl_version``, ``format``).
 - ``sim.h5``: group ``/sim`` with datasets ``t, eta, nu, s, path_xy, path_heading, errors,
@@ -319,8 +319,9 @@ def _require_attrs(path, group: str, attrs: dict, numbers=(), strings=(), vector
 # --------------------------------------------------------------------------- design
 def write_design(target, design, spec_text: str) -> None:
     datasets = {k: getattr(design, k) for k in DESIGN_DATASETS}
-    if design.M_vertices is not None:
-        datasets["M_vertices"] = design.M_vertices
+    for k in ("M_vertices", "B_vertices"):
+        if getattr(design, k) is not None:
+            datasets[k] = getattr(design, k)
     datasets.update(design.certificate)
     attrs = dict(design.attrs)
     attrs.update(spec_yaml=spec_text, spec_sha256=sha256_text(spec_text))
@@ -352,7 +353,7 @@ def read_design(path):
     for k in ("M", "B_u", "B", "P", "Kz", "Kz_law"):
         if data[k].shape != (3, 3):
             raise InputError(f"{path}: /design/{k} has shape {data[k].shape}; expected (3, 3)")
-    optional = dict(DESIGN_CERTIFICATE, M_vertices=(n, 3, 3))
+    optional = dict(DESIGN_CERTIFICATE, M_vertices=(n, 3, 3), B_vertices=(n, 3, 3))
     for k, shape in optional.items():
         if k in data and data[k].shape != shape:
             raise InputError(f"{path}: /design/{k} has shape {data[k].shape}; "
@@ -364,7 +365,7 @@ def read_design(path):
     keep = {k: v for k, v in attrs.items() if k not in ("spec_yaml",)}
     certificate = {k: data[k] for k in DESIGN_CERTIFICATE if k in data}
     return Design(**fields, attrs=keep, M_vertices=data.get("M_vertices"),
-                  certificate=certificate), text
+                  B_vertices=data.get("B_vertices"), certificate=certificate), text
 
 
 # --------------------------------------------------------------------------- sim

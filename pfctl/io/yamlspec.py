@@ -269,11 +269,11 @@ def spec_from_mapping(data, source: str | None = None) -> Spec:
         if len(errors) > 1:
             text += f" (and {len(errors) - 1} more problem(s))"
         raise SpecError(loc, " ".join(text.split()), source) from None
-    _check_model(spec, source)
+    check_model(spec, source)
     return spec
 
 
-def _check_model(spec: Spec, source: str | None) -> None:
+def check_model(spec: Spec, source: str | None = None) -> None:
     """Checks that need the built model, not just the spec's fields: the inertia stays
     positive definite over the uncertainty box (the supply vessel's M is built in)."""
     if not any(u.M_coef is not None for u in spec.vessel.uncertainty):

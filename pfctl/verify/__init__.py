@@ -8,7 +8,7 @@ from .. import vessel as vessel_mod
 from ..guidance import KinematicLaw
 from .checks import BOUNDED, FAIL, PASS, Check, overall, table  # noqa: F401
 from .kinematic import check_c1, check_identity
-from .lmi_grid import check_c2, check_c3, parameter_grid
+from .lmi_grid import check_c2, check_c3, check_descriptor, parameter_grid
 from .lyapunov import check_derivative, check_trajectory, performance
 
 
@@ -59,6 +59,8 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None) -> list[
     law = KinematicLaw.from_spec(spec.guidance)
     checks = [check_c2(design, A_of_theta, grid, B_of_theta),
               check_c3(design, A_of_theta, grid, B_of_theta),
+              *([check_descriptor(design)]
+                if design.attrs.get("c2_form") == "descriptor" else []),
               check_c1(law, design.attrs, v.samples, v.seed),
               check_identity(law, design.attrs, v.samples, v.seed)]
     if sim is not None:

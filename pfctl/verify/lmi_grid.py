@@ -13,7 +13,8 @@ import itertools
 
 import numpy as np
 
-from ..design.polytope import c3_margin, decay_certified, interpolate_W
+from ..design.polytope import (c3_margin, decay_certified, descriptor_c2_eigs,
+                               descriptor_c3_eigs, interpolate_W)
 from .checks import FAIL, PASS, Check
 
 
@@ -65,3 +66,36 @@ def check_c3(design, A_of_theta, theta, B_of_theta=None) -> Check:
     return Check(name, PASS if ok else FAIL, float(m[j]), where,
                  f"smallest normalized eigenvalue {m[j]:.3e} over {len(theta)} points",
                  {"points": len(theta)})
+
+
+def check_descriptor(design) -> Check:
+    """The stored descriptor certificate (docs/theory.md sec. 5.8), recomputed from the
+    file at every corner: the C.2 matrix negative definite at ``alpha - 1e-6`` and the
+    C.3 matrix positive definite. These, not the grid, cover the whole box."""
+    name = "descriptor certificate"
+    at, cert = design.attrs, design.certificate
+    need = ("descriptor_X3", "descriptor_X4", "descriptor_Lambda")
+    if design.M_vertices is None or any(k not in cert for k in need) or \
+            not all(k in at for k in ("scaling_S", "scaling_N", "c3_scale_a")):
+        return Check(name, FAIL, None, "file", "descriptor-form design without its "
+                     "certificate datasets (M_vertices, descriptor_X3/X4/Lambda)", {})
+    S, N = np.diag(at["scaling_S"]), np.diag(at["scaling_N"])
+    Si, Ni = np.linalg.inv(S), np.linalg.inv(N)
+    Y_s = Si @ np.linalg.inv(design.P) @ Si
+    W_s = Ni @ design.W_ends() @ Si
+    p_index = (design.vertices[:, 0] >= design.p_range[1]).astype(int)
+    c2 = descriptor_c2_eigs(design.M_vertices, design.D, design.B_u, S, N, p_index, Y_s,
+                            W_s, cert["descriptor_X3"], cert["descriptor_X4"],
+                            float(at["alpha"]) - 1e-6)
+    G = -design.D + design.B_u @ design.K
+    c3 = descriptor_c3_eigs(design.M_vertices, G, design.B_u, S, N, design.P, design.Kz,
+                            cert["descriptor_Lambda"], float(at["c3_scale_a"]), at["b1"],
+                            at["b2"], at["b3"], at["mu"])
+    margin = float(min(-c2.max(), c3.min()))
+    j = int(np.argmax(c2)) if -c2.max() <= c3.min() else int(np.argmin(c3))
+    where = "p=" + ", ".join(f"{v:.4g}" for v in design.vertices[j])
+    ok = c2.max() < 0 and c3.min() > 0
+    return Check(name, PASS if ok else FAIL, margin, where,
+                 f"descriptor C.2 largest eigenvalue {c2.max():.3e}, C.3 smallest "
+                 f"{c3.min():.3e} at {len(c2)} corners (these cover the box)",
+                 {"c2_max_eig": float(c2.max()), "c3_min_eig": float(c3.min())})
