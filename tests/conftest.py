@@ -10,6 +10,9 @@ Paths and specs
                         freely).
     make_spec           ``make_spec(mapping, source=None) -> Spec`` via
                         ``pfctl.io.yamlspec.spec_from_mapping`` (raises SpecError).
+    config_design       ``config_design(name) -> (Spec, Design)`` of ``configs/<name>.yaml``
+                        (``name`` without suffix), solved once per session and cached:
+                        treat both as read-only (specs and designs are frozen).
     write_yaml          ``write_yaml(directory, mapping, name="spec.yaml") -> Path``: dump a
                         mapping as YAML (keys in order; nan/inf as .nan/.inf) and return the
                         file.
@@ -98,6 +101,22 @@ def make_spec():
         return spec_from_mapping(mapping, source)
 
     return make
+
+
+@pytest.fixture(scope="session")
+def config_design():
+    from pfctl.design.synthesis import synthesize
+    from pfctl.io.yamlspec import load_spec
+
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            spec, _ = load_spec(REPO_ROOT / "configs" / f"{name}.yaml")
+            cache[name] = (spec, synthesize(spec))
+        return cache[name]
+
+    return get
 
 
 class _SpecDumper(yaml.SafeDumper):
