@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from math import isfinite
 
 import numpy as np
 
@@ -19,6 +20,7 @@ from .allocation import Allocator
 from .closedloop import IX_NU, IX_S, ClosedLoop
 from .control import Controller
 from .guidance import KinematicLaw, path_errors
+from .kernel import make_path_errors, make_rhs
 from .ode import dopri5
 from .spec import Spec
 
@@ -69,17 +71,28 @@ def build_loop(spec: Spec, design) -> ClosedLoop:
 
 
 def _events(loop: ClosedLoop, spec: Spec):
+    """Terminal events of a run, on one state each, in floats (:mod:`pfctl.kernel`'s path
+    errors); a non-finite state is evaluated by the array expressions, which give NaN."""
     sim = spec.simulation
+    errors = make_path_errors(loop.path)
+    length = loop.vessel.length
 
     def cross_track(t, X):
-        _, y1, *_ = path_errors(X[:3], X[IX_S], loop.path)
+        x, y, psi = X[:3].tolist()
+        s = float(X[IX_S])
+        if isfinite(x + y + psi + s):
+            return sim.max_cross_track - abs(errors(x, y, psi, s)[1])
+        _, y1, *_ = path_errors(X[:3], s, loop.path)
         return sim.max_cross_track - abs(float(y1))
 
     def speed(t, X):
-        return sim.max_speed - float(np.max(np.abs(X[IX_NU] * [1, 1, loop.vessel.length])))
+        u, v, r = X[IX_NU].tolist()
+        if isfinite(u + v + r):
+            return sim.max_speed - max(abs(u), abs(v), abs(r * length))
+        return sim.max_speed - float(np.max(np.abs(X[IX_NU] * [1, 1, length])))
 
     def finite(t, X):
-        return 1.0 if np.all(np.isfinite(X)) else -1.0
+        return 1.0 if all(map(isfinite, X.tolist())) else -1.0
 
     evs = [cross_track, speed, finite]
     if not loop.path.closed:
@@ -99,8 +112,13 @@ def pick_method(spec: Spec) -> str:
     return "DOPRI5" if spec.simulation.law == "feedforward" else "LSODA"
 
 
-def integrate(loop: ClosedLoop, spec: Spec):
-    """Run ``solve_ivp``; returns ``(t, X, status, message, stats)``."""
+def integrate(loop: ClosedLoop, spec: Spec, rhs=None):
+    """Integrate one run; returns ``(t, X, status, message, stats)``.
+
+    ``rhs(t, X)``: the right-hand side to integrate; default the scalar kernel of
+    :func:`pfctl.kernel.make_rhs` (equal to ``loop.rhs`` to round-off, ~20 times faster;
+    ``loop.rhs`` itself for the ILOS + PID baseline). Pass ``loop.rhs`` for the reference.
+    """
     sim = spec.simulation
     i0 = sim.initial
     X0 = loop.initial_state(np.array([i0.x, i0.y, i0.psi]), np.array([i0.u, i0.v, i0.r]))
@@ -108,15 +126,16 @@ def integrate(loop: ClosedLoop, spec: Spec):
     t_eval = np.linspace(0.0, (n_out - 1) / sim.output_rate, n_out)
     method = pick_method(spec)
     evs = _events(loop, spec)
+    fun = make_rhs(loop) if rhs is None else rhs
     t0 = time.perf_counter()
     with np.errstate(all="ignore"):
         if method == "DOPRI5":
-            sol = dopri5(loop.rhs, (0.0, t_eval[-1]), X0, t_eval, rtol=sim.rtol,
+            sol = dopri5(fun, (0.0, t_eval[-1]), X0, t_eval, rtol=sim.rtol,
                          atol=sim.atol, events=evs)
         else:
             from scipy.integrate import solve_ivp  # ~1 s to import: only when asked for
 
-            sol = solve_ivp(loop.rhs, (0.0, t_eval[-1]), X0, method=method, t_eval=t_eval,
+            sol = solve_ivp(fun, (0.0, t_eval[-1]), X0, method=method, t_eval=t_eval,
                             rtol=sim.rtol, atol=sim.atol, events=evs, dense_output=False)
     wall = time.perf_counter() - t0
     names = ["cross_track_limit", "speed_limit", "non_finite", "path_end"]
