@@ -14,6 +14,7 @@ by bisection. Stiff problems (the paper's literal gains) still go to scipy's LSO
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import sqrt
 
 import numpy as np
 
@@ -27,6 +28,8 @@ _A = [
     [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729],
     [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
 ]
+_A_ROWS = [np.array(a, dtype=float) for a in _A]
+"""The rows of ``_A`` as arrays, converted once (not at every stage)."""
 _B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
 # Difference between the 5th-order solution and the embedded 4th-order one (7 stages, FSAL).
 _E = np.array([71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40])
@@ -55,7 +58,8 @@ def _hermite(t0, y0, f0, t1, y1, f1, t):
 
 
 def _norm(x):
-    return float(np.sqrt(np.mean(x * x)))
+    """RMS norm (``sqrt(mean(x^2))``, the same sum and division as ``np.mean``)."""
+    return sqrt(float(np.add.reduce(x * x)) / x.size)
 
 
 def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1_000_000,
@@ -70,6 +74,7 @@ def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1
     t_eval = np.asarray(t_eval, dtype=float)
     out_t, out_y = [], []
     k_out = 0
+    n_eval = len(t_eval)
     while k_out < len(t_eval) and t_eval[k_out] <= t0:
         out_t.append(t_eval[k_out]); out_y.append(y.copy()); k_out += 1
     f = fun(t0, y)
@@ -102,13 +107,13 @@ def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1
             break
         k[0] = f
         for i in range(1, 6):
-            yi = y + h * (np.dot(_A[i], k[:i]))
+            yi = y + h * (np.dot(_A_ROWS[i], k[:i]))
             k[i] = fun(t + _C[i] * h, yi)
         y_new = y + h * np.dot(_B, k[:6])
         f_new = fun(t + h, y_new)
         k[6] = f_new
         nfev += 6
-        if not (np.all(np.isfinite(y_new)) and np.all(np.isfinite(f_new))):
+        if not (np.isfinite(y_new).all() and np.isfinite(f_new).all()):
             h *= 0.25
             if h < 1e-9:
                 message, success = f"non-finite state at t = {t:.6g}", False
@@ -138,12 +143,16 @@ def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1
                     hit = (hi, j)
             g_prev[j] = gv
         t_stop = hit[0] if hit else t_new
-        while k_out < len(t_eval) and t_eval[k_out] <= t_stop + 1e-12:
-            te = t_eval[k_out]
-            out_t.append(te)
-            out_y.append(_hermite(t, y, f, t_new, y_new, f_new, te) if te < t_new else
-                         y_new.copy())
-            k_out += 1
+        k_new = k_out
+        while k_new < n_eval and t_eval[k_new] <= t_stop + 1e-12:
+            k_new += 1
+        if k_new > k_out:  # the samples of this step, all at once
+            te = t_eval[k_out:k_new]
+            ys = _hermite(t, y, f, t_new, y_new, f_new, te[:, None])
+            ys[te >= t_new] = y_new
+            out_t.extend(te)
+            out_y.extend(ys)
+            k_out = k_new
         if hit:
             t_events[hit[1]].append(hit[0])
             message = "event"
