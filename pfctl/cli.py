@@ -26,6 +26,9 @@ app = typer.Typer(
 
 _state = {"debug": False, "quiet": False, "verbose": False}
 
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+"""Set to 1 before numpy loads unless already set (see :func:`main`)."""
+
 
 def _version(value: bool):
     if value:
@@ -202,8 +205,8 @@ def sweep(
     """
     import os
 
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")  # before numpy loads: BLAS threads only contend
+    for var in BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(var, "1")  # before numpy loads (also when not run via main)
     from . import sweep as sweep_mod
 
     s = _run(lambda: sweep_mod.run_study(study, out, workers=workers, scheduler=scheduler,
@@ -218,7 +221,17 @@ def sweep(
 
 
 def main():
-    """Console-script entry point."""
+    """Console-script entry point.
+
+    BLAS runs single-threaded unless the environment says otherwise: pfctl's matrices are
+    3x3 to a few dozen rows, where threads only contend, and starting OpenBLAS's thread
+    pool is half of numpy's import time (~50 ms of ~110 ms on two cores). Set before numpy
+    loads (every command imports it lazily).
+    """
+    import os
+
+    for var in BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(var, "1")
     app()
 
 
