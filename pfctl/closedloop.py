@@ -8,6 +8,11 @@ computed from ``eta`` and the path point at ``s``, never integrated.
 Kinematics ``eta_dot = R(psi) nu + V_c`` (constant current ``V_c`` in NED); plant either the
 controller's model ``M nu' + D(u) nu = tau`` or the truth model of
 :class:`pfctl.vessel.TruthPlant`. No integration here (see :mod:`pfctl.simulate`).
+
+``rhs`` here is the reference. The single-run integrator uses its scalar copy in
+:mod:`pfctl.kernel`; a change to the loop, the laws (:mod:`pfctl.control`,
+:mod:`pfctl.guidance`), the paths, the plant or the allocation needs the same change
+there, and ``tests/test_kernel.py`` fails until both agree.
 """
 
 from __future__ import annotations

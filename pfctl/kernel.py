@@ -7,9 +7,10 @@ operations, dual numbers and dicts. This module computes the same ``dX/dt`` with
 floats and the ``math`` module: every matrix is flattened once into floats captured by a
 closure, the path segment is looked up once per call, and the exact ``phi_dot`` of
 :meth:`pfctl.guidance.KinematicLaw.phi_and_rate` is carried by hand as (value, derivative)
-pairs in the order the dual numbers of :mod:`pfctl.ad` take. It is some ten times faster
-and agrees with the reference to round-off (``tests/test_kernel.py``: ~1e-12 relative on
-random states of every Kaminer config, saturated allocation and path ends included).
+pairs in the order the dual numbers of :mod:`pfctl.ad` take. One evaluation costs ~8 us,
+about twenty times less, and agrees with the reference to round-off
+(``tests/test_kernel.py``: within 1e-12 relative, measured <= 3e-13, on random states of
+every Kaminer config and variants, saturated allocation and path ends included).
 
 The reference stays the definition; this is an optimization of it for the single-run
 integrator (:func:`pfctl.simulate.integrate`). Covered: the Kaminer controller with both

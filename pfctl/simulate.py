@@ -1,10 +1,12 @@
-"""Integrate the closed loop (scipy, error-controlled) into one :class:`Trajectory`.
+"""Integrate the closed loop (error-controlled) into one :class:`Trajectory`.
 
 Method ``auto``: explicit Dormand-Prince 5(4) (:mod:`pfctl.ode`) for the feedforward law
 (physical gains are not stiff), scipy's LSODA (switches to BDF when stiff) for the paper's
-law. Divergence (|y1| or |nu| beyond
-the spec's limits, or a non-finite state) ends the run with a report and the partial
-trajectory. On open paths the run ends when the target reaches the end of the path.
+law. The integrators call the scalar kernel (:mod:`pfctl.kernel`), the reference
+``ClosedLoop.rhs`` in plain floats; the signals are recorded afterwards from the reference,
+vectorized over the samples. Divergence (|y1| or |nu| beyond the spec's limits, or a
+non-finite state) ends the run with a report and the partial trajectory. On open paths the
+run ends when the target reaches the end of the path.
 """
 
 from __future__ import annotations

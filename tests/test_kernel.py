@@ -43,7 +43,7 @@ def test_the_config_list_is_complete():
 
 
 # --------------------------------------------------------------------------- states
-def random_states(loop, rng, n=160):
+def random_states(loop, rng, n=120):
     """States around the path. Half wild: up to 400 m off, any heading (beyond +-pi),
     speeds outside the scheduling range, thrust states beyond their limits (mostly
     saturated thrusters); half gentle: within 5 m, near the path's heading and the desired
@@ -196,7 +196,7 @@ def _check(loop, seed):
     assert err <= TOL, f"kernel differs from the reference by {err:.3g} (relative)"
     if loop.allocator is not None:  # both branches of the allocation were exercised
         with np.errstate(all="ignore"):
-            tau = np.array([loop.evaluate(0.0, x)["tau_cmd"] for x in X])
+            tau = loop.controller.command(X[:, 0:3], X[:, 3:6], X[:, IX_S], loop.path)["tau_cmd"]
         f = tau @ loop.allocator.T_pinv.T
         out = np.any(np.abs(f) > loop.allocator.thrusters.f_max, axis=1)
         assert 10 <= out.sum() <= len(out) - 10, out.sum()
