@@ -35,7 +35,8 @@ def _kaminer_configs():
     return out
 
 
-KAMINER_CONFIGS = ["lawnmower", "paper_circle", "paper_literal", "straight_line"]
+KAMINER_CONFIGS = ["lawnmower", "paper_circle", "paper_literal", "straight_line",
+                   "uncertain_inertia"]
 
 
 def test_the_config_list_is_complete():
