@@ -92,7 +92,8 @@ class BatchLoop:
         truth = None
         if specs[0].simulation.plant.model == "truth":
             plants = [vessel_mod.truth_plant(base.vessel, s.simulation.plant.M_scale,
-                                             s.simulation.plant.D_scale, c)
+                                             s.simulation.plant.D_scale, c,
+                                             q=s.simulation.plant.q)
                       for s, c in zip(specs, cur)]
             truth = dict(Minv=np.stack([p.Minv for p in plants]),
                          D=np.stack([p.D for p in plants]),

@@ -55,7 +55,8 @@ def build_loop(spec: Spec, design) -> ClosedLoop:
     current = cur.speed * np.array([np.cos(cur.direction), np.sin(cur.direction)])
     truth = None
     if sim.plant.model == "truth":
-        truth = vessel_mod.truth_plant(ves, sim.plant.M_scale, sim.plant.D_scale, current)
+        truth = vessel_mod.truth_plant(ves, sim.plant.M_scale, sim.plant.D_scale, current,
+                                       q=sim.plant.q)
     alloc = None
     tc = None
     if sim.allocation and ves.thrusters is not None:

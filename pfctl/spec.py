@@ -352,12 +352,19 @@ class PlantSpec(_Frozen):
     """Factors on the diagonal of M (surge, sway, yaw) the controller does not know."""
     D_scale: Vec3 = (1.0, 1.0, 1.0)
     """Factors on the rows of D0 (surge, sway, yaw) the controller does not know."""
+    q: tuple[FiniteFloat, ...] | None = None
+    """Values of the ``vessel.uncertainty`` scalars in the truth plant, one per scalar in
+    order (``M(q)``, ``D0(q)``, before the scale factors); default: their nominal values,
+    which the controller assumes. Truth model only."""
     current: Current = Current()
 
     @model_validator(mode="after")
     def _pos(self):
         if min(self.M_scale) <= 0 or min(self.D_scale) <= 0:
             raise ValueError("scale factors must be > 0")
+        if self.q is not None and self.model != "truth":
+            raise ValueError("q applies to the truth plant; set model: truth (the nominal "
+                             "plant is the controller's model at the nominal q)")
         return self
 
 
@@ -445,6 +452,10 @@ class Spec(_Frozen):
         if math.hypot(g.u_d, g.v_d) <= 0:
             raise ValueError("desired speed must be > 0")
         unc = self.vessel.uncertainty
+        q = self.simulation.plant.q
+        if q is not None and len(q) != len(unc):
+            raise ValueError(f"simulation.plant.q has {len(q)} value(s); expected one per "
+                             f"vessel.uncertainty scalar ({len(unc)})")
         per_q = self.verify.q_points if any(u.M_coef is not None for u in unc) else 2
         n = self.verify.grid_points * per_q ** len(unc)
         if n > MAX_GRID:

@@ -258,17 +258,24 @@ class TruthPlant:
         return crb + ca
 
 
-def truth_plant(vessel: Vessel, M_scale, D_scale, current_ned, rigid_body=None) -> TruthPlant:
+def truth_plant(vessel: Vessel, M_scale, D_scale, current_ned, rigid_body=None,
+                q=None) -> TruthPlant:
     """The truth plant built from the controller's model and scale errors.
 
-    ``M_truth = S M S`` with ``S = diag(sqrt(M_scale))`` (diagonal entries scaled by
-    ``M_scale``, symmetry kept); ``D_truth = diag(D_scale) D0``. ``rigid_body`` is
+    ``M_truth = S M(q) S`` with ``S = diag(sqrt(M_scale))`` (diagonal entries scaled by
+    ``M_scale``, symmetry kept); ``D_truth = diag(D_scale) D0(q)``, ``D0(q) = D(0, q)``;
+    ``q`` the uncertain scalars' values (default: nominal, ``M(q) = M``). ``rigid_body`` is
     ``(m, x_g, I_z)``; default for the supply vessel ``(6000 t, 0, m (0.25 L)^2)``, otherwise
     90 % of the diagonal of ``M`` (an assumption, stated in docs/theory.md).
     """
     S = np.diag(np.sqrt(np.asarray(M_scale, float)))
-    M = S @ vessel.M @ S
-    D = np.diag(np.asarray(D_scale, float)) @ vessel.D0
+    if q is None:
+        M_q, D0_q = vessel.M, vessel.D(0.0)
+    else:
+        theta = np.array([[0.0, *q]], float)
+        M_q, D0_q = vessel.M_at(theta)[0], vessel.D_at(theta)[0]
+    M = S @ M_q @ S
+    D = np.diag(np.asarray(D_scale, float)) @ D0_q
     if rigid_body is None:
         if np.isclose(vessel.length, SUPPLY_L):
             rigid_body = (SUPPLY_MASS, 0.0, SUPPLY_MASS * (0.25 * SUPPLY_L) ** 2)

@@ -22,7 +22,7 @@ from pfctl.design.polytope import (c3_margin, decay_certified, descriptor_c3_mat
 from pfctl.design.synthesis import _recheck_c2, synthesize
 from pfctl.errors import InfeasibleError, SpecError
 from pfctl.io import hdf5
-from pfctl.io.yamlspec import load_spec
+from pfctl.io.yamlspec import load_spec, spec_from_mapping
 from pfctl.verify import verify_run
 from pfctl.verify.lmi_grid import check_c2, check_c3, check_descriptor, parameter_grid
 
@@ -340,3 +340,47 @@ def test_verify_refuses_a_tampered_descriptor_certificate(uncertain, tmp_path, e
     r = cli("verify", run)
     assert r.exit_code == 1, r.output
     assert "descriptor certificate" in r.output
+
+
+def test_truth_plant_at_a_corner_of_the_box(uncertain):
+    """``simulation.plant.q`` puts the truth plant anywhere in the box: its M and D0 are
+    the model's at that q; the kernel integrates it as the reference does."""
+    spec, _, d = uncertain
+    from pfctl.kernel import make_rhs
+    from pfctl.simulate import build_loop
+
+    q = (0.3, 0.2, -0.2)
+    data = spec.model_dump()
+    data["simulation"]["plant"] = {"model": "truth", "q": list(q)}
+    s = spec_from_mapping(data)
+    ves = vessel_mod.from_spec(s.vessel)
+    loop = build_loop(s, d)
+    theta = np.array([[0.0, *q]])
+    np.testing.assert_allclose(loop.truth.M, ves.M_at(theta)[0], rtol=1e-14)
+    np.testing.assert_allclose(loop.truth.D, ves.D_at(theta)[0], rtol=1e-14)
+    assert not np.allclose(loop.truth.M, ves.M)
+    rhs = make_rhs(loop)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        X = loop.initial_state(np.array([rng.uniform(-500, 500), rng.uniform(-500, 500),
+                                         rng.uniform(-3, 3)]),
+                               np.array([rng.uniform(0.5, 2.8), rng.uniform(-0.3, 0.3),
+                                         rng.uniform(-0.02, 0.02)]))
+        ref = loop.rhs(0.0, X)
+        np.testing.assert_allclose(rhs(0.0, X), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("plant, key, expected", [
+    ({"model": "nominal", "q": [0.0, 0.0, 0.0]}, "simulation.plant", "set model: truth"),
+    ({"model": "truth", "q": [0.0, 0.0]}, "", "expected one per vessel.uncertainty scalar"),
+    ({"model": "truth", "q": [-10.0, 0.0, 0.0]}, "simulation.plant.q",
+     "M(q) is not positive definite"),
+])
+def test_bad_plant_q_is_refused(uncertain, plant, key, expected):
+    spec, _, _ = uncertain
+    data = spec.model_dump()
+    data["simulation"]["plant"] = plant
+    with pytest.raises(SpecError) as err:
+        spec_from_mapping(data)
+    assert err.value.path == key
+    assert expected in err.value.message

@@ -18,7 +18,7 @@ def model_mismatch(spec, sim: dict, P: np.ndarray) -> float:
     if p.model != "truth":
         return 0.0
     ves = vessel_mod.from_spec(spec.vessel)
-    tr = vessel_mod.truth_plant(ves, p.M_scale, p.D_scale, np.zeros(2))
+    tr = vessel_mod.truth_plant(ves, p.M_scale, p.D_scale, np.zeros(2), q=p.q)
     w, U = np.linalg.eigh(P)
     Ph = U @ np.diag(np.sqrt(w)) @ U.T
     worst = 0.0
