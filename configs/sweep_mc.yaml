@@ -3,11 +3,16 @@
 # inertia and damping coefficient the controller does not know, a random start around the
 # nominal one (350 m outside the circle, heading north) and a current of up to 0.3 m/s
 # from any direction. The same seed gives the same table.
+# rtol 1e-8 (not the default 1e-6): verify's derivative check compares the recorded V1dot
+# with V1's increments between 2 Hz samples; at 1e-6 the integration error alone made 2 of
+# the 1000 runs miss its 2 % tolerance (3.4 % at worst), at 1e-8 the worst is 5e-4.
 #   pfctl sweep configs/sweep_mc.yaml               # -> results/sweep_mc/
 base: paper_circle.yaml
 description: circle capture, truth plant with +-20 % parameter errors, current, start offsets
 set:
   simulation.plant.model: truth
+  simulation.rtol: 1.0e-8
+  simulation.atol: 1.0e-10
 monte_carlo:
   samples: 1000
   seed: 2005

@@ -196,7 +196,13 @@ def _curvature_jumps(sim: dict) -> np.ndarray:
 
 
 def check_derivative(sim: dict, rtol: float) -> Check:
-    """Recorded ``V1dot`` against a numerical derivative of the recorded ``V1``."""
+    """Recorded ``V1dot`` against the recorded ``V1``: over every pair of sample intervals,
+    ``V1(t_k+1) - V1(t_k-1)`` against Simpson's rule on ``V1dot`` (docs/theory.md sec. 6.6).
+
+    The integral form of a numerical derivative: Simpson's error is ``h^5/90 |d5 V1|``,
+    where a central difference errs by ``h^2/6 |d3 V1|``, which at 2 Hz is a few per cent
+    wherever ``V1dot`` turns within seconds (bounded runs with a current).
+    """
     name = "V1dot vs numerical derivative"
     t, V1, V1dot = sim["t"], sim["V1"], sim["V1dot"]
     if not (np.all(np.isfinite(V1)) and np.all(np.isfinite(V1dot))):
@@ -205,7 +211,6 @@ def check_derivative(sim: dict, rtol: float) -> Check:
     if len(t) < 5:
         return Check(name, FAIL, None, "-", f"too few samples ({len(t)}) to differentiate",
                      {})
-    num = np.gradient(V1, t, edge_order=2)
     psi = sim["errors"][:, 2]
     sat = sim["saturated"].astype(bool)
     jump = np.zeros(len(t), bool)
@@ -217,11 +222,11 @@ def check_derivative(sim: dict, rtol: float) -> Check:
     edge[1:] |= chg
     edge[:-1] |= chg
     # phi_dot jumps where the path curvature jumps and where y1 changes sign (delta has
-    # |y1| in it: its second derivative jumps), so V1dot does too: not differentiable there.
+    # |y1| in it: its second derivative jumps), so V1dot does too: not smooth there.
     y1s = np.sign(sim["errors"][:, 1])
     kj = _curvature_jumps(sim)
     kj[:-1] |= y1s[:-1] != y1s[1:]
-    for shift in (0, 1, 2):  # the central difference spans two intervals
+    for shift in (0, 1, 2):  # the rule spans two intervals
         edge[shift:] |= kj[: len(kj) - shift]
     edge[:-1] |= kj[1:]
     use = ~(jump | edge)
@@ -231,13 +236,16 @@ def check_derivative(sim: dict, rtol: float) -> Check:
     ref = float(np.max(np.abs(V1dot[use]))) if use.any() else 1.0
     pad = np.pad(np.abs(V1dot), 5, mode="edge")
     local = np.max(np.lib.stride_tricks.sliding_window_view(pad, 11), axis=1)
-    # The central difference itself errs by about h^2/6 |d3 V1/dt3|; with that third
-    # derivative taken from the recorded rate, the error is |second difference of V1dot|/6:
-    # allowed on top of rtol.
-    trunc = np.zeros(len(t))
-    trunc[1:-1] = np.abs(V1dot[2:] - 2 * V1dot[1:-1] + V1dot[:-2]) / 6.0
+    # Simpson's rule on [t_k-1, t_k+1] for steps h0, h1 (the last sample of a run ended by
+    # an event is off the output grid).
+    h0, h1 = t[1:-1] - t[:-2], t[2:] - t[1:-1]
+    H = h0 + h1
+    f0, f1, f2 = V1dot[:-2], V1dot[1:-1], V1dot[2:]
+    integral = H / 6.0 * ((2.0 - h1 / h0) * f0 + H**2 / (h0 * h1) * f1 + (2.0 - h0 / h1) * f2)
     # Floor: 1e-3 of the largest |V1dot| of the run (interpolation noise of the samples).
-    err = np.maximum(np.abs(num - V1dot) - trunc, 0.0) / np.maximum(local, 1e-3 * ref)
+    err = np.zeros(len(t))
+    err[1:-1] = np.abs(V1[2:] - V1[:-2] - integral) / (H * np.maximum(local[1:-1],
+                                                                       1e-3 * ref))
     err[~use] = 0.0
     j = int(np.argmax(err))
     ok = err[j] <= rtol
