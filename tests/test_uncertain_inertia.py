@@ -88,16 +88,14 @@ def test_verify_grid_has_interior_q_and_passes(uncertain):
 
 
 def test_descriptor_form_is_lossless_for_known_inertia(make_spec, circle_spec_dict):
-    """Same alpha* from both forms when M is known (Finsler's lemma is exact there)."""
+    """Same alpha* from both forms when M is known: Finsler's lemma is exact at one point,
+    and sharing the slack between corners costs nothing measurable here."""
     spec = make_spec(circle_spec_dict)
-    ves = vessel_mod.from_spec(spec.vessel)
-    poly = polytope(ves, spec.design.parameter.min, spec.design.parameter.max)
+    poly, E_s, D_s, box, f = _scaled_problem(
+        spec, (spec.design.parameter.min, spec.design.parameter.max))
     A_s, B_s = poly.scaled()
-    E_s, D_s = poly.scaled_descriptor()
-    box = lmi.box_corners(spec.design.input_bound.velocity_error) @ np.linalg.inv(poly.S).T
-    f = spec.design.input_bound.fraction
 
-    def best(solve, descriptor):
+    def best(solve):
         lo, hi = 0.0, 0.5
         while hi - lo > 2e-4:
             mid = 0.5 * (lo + hi)
@@ -110,19 +108,23 @@ def test_descriptor_form_is_lossless_for_known_inertia(make_spec, circle_spec_di
             lo, hi = (mid, hi) if ok else (lo, mid)
         return lo
 
-    a_std = best(lambda a: lmi.solve_c2(A_s, B_s, poly.p_index, a, box, f), False)
-    a_des = best(lambda a: lmi.solve_c2_descriptor(E_s, D_s, poly.p_index, a, box, f), True)
+    a_std = best(lambda a: lmi.solve_c2(A_s, B_s, poly.p_index, a, box, f))
+    a_des = best(lambda a: lmi.solve_c2_descriptor(E_s, D_s, poly.p_index, a, box, f))
     assert a_std > 0.05
     assert abs(a_std - a_des) < 1e-3
 
 
-def test_max_decay_is_tight_in_descriptor_form(uncertain):
-    spec, _, d = uncertain
-    ves = vessel_mod.from_spec(spec.vessel)
-    poly = polytope(ves, *d.p_range)
+def _scaled_problem(spec, p_range):
+    """``(poly, E_s, D_s, box, f)``: the scaled descriptor data of a spec's design box."""
+    poly = polytope(vessel_mod.from_spec(spec.vessel), *p_range)
     E_s, D_s = poly.scaled_descriptor()
     box = lmi.box_corners(spec.design.input_bound.velocity_error) @ np.linalg.inv(poly.S).T
-    f = spec.design.input_bound.fraction
+    return poly, E_s, D_s, box, spec.design.input_bound.fraction
+
+
+def test_max_decay_is_tight_in_descriptor_form(uncertain):
+    spec, _, d = uncertain
+    poly, E_s, D_s, box, f = _scaled_problem(spec, d.p_range)
     alpha = d.attrs["alpha"]
     ok = lmi.solve_c2_descriptor(E_s, D_s, poly.p_index, alpha, box, f)
     assert ok.Y is not None
@@ -135,17 +137,13 @@ def test_max_decay_is_tight_in_descriptor_form(uncertain):
 
 def test_recheck_refuses_a_broken_descriptor_certificate(uncertain):
     spec, _, d = uncertain
-    ves = vessel_mod.from_spec(spec.vessel)
-    poly = polytope(ves, *d.p_range)
-    E_s, D_s = poly.scaled_descriptor()
-    box = lmi.box_corners(spec.design.input_bound.velocity_error) @ np.linalg.inv(poly.S).T
-    f = spec.design.input_bound.fraction
+    poly, E_s, D_s, box, f = _scaled_problem(spec, d.p_range)
     r = lmi.solve_c2_descriptor(E_s, D_s, poly.p_index, 0.05, box, f)
     _recheck_c2(poly, r.W, r.Y, 0.05, f, box, r.X3, r.X4)
     with pytest.raises(InfeasibleError, match="descriptor C.2"):
         _recheck_c2(poly, r.W, r.Y, 0.05, f, box, -r.X3, r.X4)  # slack sign flipped
-    # The standard-form recheck on the same data is not enough to pass a bad slack:
-    # the descriptor LMI is what covers the interior.
+    # Without the slack only the corners are rechecked, and they pass: it is the
+    # descriptor LMI's recheck that refuses the bad slack (and covers the interior).
     _recheck_c2(poly, r.W, r.Y, 0.05, f, box)
 
 
