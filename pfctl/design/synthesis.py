@@ -126,7 +126,7 @@ def _solve_c3(poly, P, F, K, kc, mu, margin):
     kz = lmi.solve_c3_descriptor(P, G, poly.M, poly.S, R, kc.b1, kc.b2, kc.b3, mu, margin)
     if kz.Kz is None:
         raise InfeasibleError(f"C.3 (Kz) failed in descriptor form (solver: {kz.status}); "
-                              "shrink the inertia uncertainty, lower design.mu or widen R_y")
+                              "shrink the inertia uncertainty or lower design.mu")
     lam = descriptor_c3_eigs(poly.M, G, poly.B_u, poly.S, poly.N, P, kz.Kz, kz.Lam, kz.a,
                              kc.b1, kc.b2, kc.b3, mu)
     if lam.min() <= 0:
