@@ -148,7 +148,8 @@ def integrate(loop: ClosedLoop, spec: Spec, rhs=None):
         if len(te):
             t_end = float(te[0])
             if name == "path_end":
-                status, message = "completed", f"target reached the end of the path at {t_end:.1f} s"
+                status = "completed"
+                message = f"target reached the end of the path at {t_end:.1f} s"
             else:
                 status = "diverged"
                 message = {"cross_track_limit": f"|y1| exceeded {sim.max_cross_track:g} m",

@@ -4,8 +4,9 @@ Layouts are contracts other tools read:
 
 - ``design.h5``: group ``/design`` with datasets ``M, B_u, B, vertices, D, A, W, K, P, Kz,
   Kz_law, M_vertices, B_vertices`` (+ ``descriptor_X3, descriptor_X4, descriptor_Lambda``
-  for a design with uncertain inertia) and attributes (alpha, b1, b2, b3, mu, region, objective, solver, status,
-  margins, solve time, ``spec_yaml``, ``spec_sha256``, ``pfctl_version``, ``format``).
+  for a design with uncertain inertia) and attributes (alpha, b1, b2, b3, mu, region,
+  objective, solver, status, margins, solve time, ``spec_yaml``, ``spec_sha256``,
+  ``pfctl_version``, ``format``).
 - ``sim.h5``: group ``/sim`` with datasets ``t, eta, nu, s, path_xy, path_heading, errors,
   delta, r_c, tau_cmd, tau, thrust, V1, V1dot`` (+ ``thrust_cmd, phi, z, saturated``) and
   attributes (law, plant, ``spec_sha256``, ``design_sha256``, integrator statistics).
