@@ -29,7 +29,8 @@ import numpy as np
 
 from . import ode, vessel as vessel_mod
 from .closedloop import IX_F, IX_S, ClosedLoop
-from .simulate import SIGNALS, Trajectory, build_loop, pick_method, simulate
+from .simulate import (EVENT_NAMES, SIGNALS, Trajectory, build_loop, event_outcome,
+                       pick_method, simulate)
 from .spec import Spec
 
 # Dormand-Prince 5(4): the tableau of pfctl.ode
@@ -43,7 +44,6 @@ BATCHED_METHODS = ("DOPRI5", "RK45")
 """Methods integrated in batches (by the scheme of :func:`pfctl.ode.dopri5`: exact for
 DOPRI5, within the tolerances for scipy's RK45); others run one at a time."""
 
-EVENT_NAMES = ("cross_track_limit", "speed_limit", "non_finite", "path_end")
 
 # status codes of a row of the integrator
 RUNNING, DONE, EVENT, FAILED = 0, 1, 2, 3
@@ -392,14 +392,7 @@ def integrate_batch(loop: BatchLoop, X0: np.ndarray, spec: Spec) -> list[tuple]:
         te = float(ti[-1]) if ti.size else 0.0
         if status[i] == EVENT:
             te = float(t_hit[i])
-            name = EVENT_NAMES[which[i]]
-            if name == "path_end":
-                msg = f"target reached the end of the path at {te:.1f} s"
-            else:
-                st = "diverged"
-                msg = {"cross_track_limit": f"|y1| exceeded {sim.max_cross_track:g} m",
-                       "speed_limit": f"|nu| exceeded {sim.max_speed:g} m/s",
-                       "non_finite": "state became non-finite"}[name] + f" at t = {te:.2f} s"
+            st, msg = event_outcome(EVENT_NAMES[which[i]], te, sim)
         elif status[i] == FAILED:
             st, msg = "diverged", f"integrator failed at t = {te:.2f} s: {fail_msg[i]}"
         stats = dict(method="DOPRI5", nfev=int(nfev[i]), njev=0, nlu=0, wall_time=wall / N,

@@ -108,6 +108,20 @@ def _events(loop: ClosedLoop, spec: Spec):
     return evs
 
 
+EVENT_NAMES = ("cross_track_limit", "speed_limit", "non_finite", "path_end")
+"""The terminal events of a run, in the order :func:`_events` returns them."""
+
+
+def event_outcome(name: str, t_end: float, sim) -> tuple[str, str]:
+    """``(status, message)`` of a run ended by the terminal event ``name`` at ``t_end``."""
+    if name == "path_end":
+        return "completed", f"target reached the end of the path at {t_end:.1f} s"
+    what = {"cross_track_limit": f"|y1| exceeded {sim.max_cross_track:g} m",
+            "speed_limit": f"|nu| exceeded {sim.max_speed:g} m/s",
+            "non_finite": "state became non-finite"}[name]
+    return "diverged", f"{what} at t = {t_end:.2f} s"
+
+
 def pick_method(spec: Spec) -> str:
     m = spec.simulation.method
     if m != "auto":
@@ -141,20 +155,12 @@ def integrate(loop: ClosedLoop, spec: Spec, rhs=None):
             sol = solve_ivp(fun, (0.0, t_eval[-1]), X0, method=method, t_eval=t_eval,
                             rtol=sim.rtol, atol=sim.atol, events=evs, dense_output=False)
     wall = time.perf_counter() - t0
-    names = ["cross_track_limit", "speed_limit", "non_finite", "path_end"]
     status, message = "completed", "reached t_final"
     t_end = float(sol.t[-1]) if sol.t.size else 0.0
-    for name, te in zip(names, sol.t_events or []):
+    for name, te in zip(EVENT_NAMES, sol.t_events or []):
         if len(te):
             t_end = float(te[0])
-            if name == "path_end":
-                status = "completed"
-                message = f"target reached the end of the path at {t_end:.1f} s"
-            else:
-                status = "diverged"
-                message = {"cross_track_limit": f"|y1| exceeded {sim.max_cross_track:g} m",
-                           "speed_limit": f"|nu| exceeded {sim.max_speed:g} m/s",
-                           "non_finite": "state became non-finite"}[name] + f" at t = {t_end:.2f} s"
+            status, message = event_outcome(name, t_end, sim)
             break
     if not sol.success and status == "completed":
         status, message = "diverged", f"integrator failed at t = {t_end:.2f} s: {sol.message}"
