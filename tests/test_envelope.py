@@ -282,7 +282,7 @@ def test_specs_the_certificate_does_not_cover(circle):
     cur = sim.plant.model_copy(update={"current": sim.plant.current.model_copy(
         update={"speed": 0.3})})
     sp = spec.model_copy(update={"simulation": sim.model_copy(update={"plant": cur})})
-    assert E.not_covered(sp) == ["current is not covered"]
+    assert E.not_covered(sp) == ["current is not covered (use simulation.law: feedforward_current)"]
     eta, nu = E.state_from_errors(c["law"], c["path"], 0.0, 0.0, 1.0, 0.0, np.zeros(3))
     ini = InitialState(x=float(eta[0]), y=float(eta[1]), psi=float(eta[2]),
                        u=float(nu[0]), v=float(nu[1]), r=float(nu[2]))

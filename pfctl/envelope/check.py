@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from . import current_check, current_env
 from .level import LAW_REASON, SAT_RTOL, Envelope, _model, compute
 from .starts import state_from_errors
 from .states import built, from_spec, not_covered, start_inside
@@ -141,6 +142,7 @@ def tune_guidance(design, spec, decay_rate: float, eps_values, gamma_values=(Non
 
 
 # ------------------------------------------------------------------ for verify
+CURRENT_LAW = "feedforward_current"
 _MEMO: dict = {}
 """Envelopes already computed in this process, by :func:`_memo_key` (a sweep verifies
 many runs of one design: the level does not depend on the start)."""
@@ -162,8 +164,11 @@ def _memo_key(design, spec, n: int) -> str:
         h.update(np.ascontiguousarray(np.asarray(a, float)).tobytes())
     keys = [design.attrs.get(k) for k in ("mu", "R_y", "R_s")] + list(design.p_range)
     dump = spec.model_dump(mode="json")
+    law = dump["simulation"]["law"]
+    cur = ([dump["design"].get(k) for k in ("current_max", "observer", "R_y", "R_s")]
+           if law == CURRENT_LAW else [])
     h.update(json.dumps([keys, n, dump["vessel"], dump["path"], dump["guidance"],
-                         dump["simulation"]["allocation"]], sort_keys=True,
+                         dump["simulation"]["allocation"], law, cur], sort_keys=True,
                         default=str).encode())
     return h.hexdigest()
 
@@ -203,8 +208,18 @@ def envelope_of(design, spec, built_model=None, n: int | None = None,
         if len(_MEMO) > 64:
             _MEMO.clear()
         ves, path, law, alloc = built_model or built(spec)
-        _MEMO[key] = compute(design, ves, path, law, alloc, n, limits=lim)
+        if spec.simulation.law == CURRENT_LAW:
+            _MEMO[key] = current_env.compute(design, spec, ves, path, law, alloc,
+                                             current_grid(n), limits=lim)
+        else:
+            _MEMO[key] = compute(design, ves, path, law, alloc, n, limits=lim)
     return _MEMO[key]
+
+
+def current_grid(n: int) -> int:
+    """Nodes per ``xi`` axis for the current law (five cell axes instead of three): half
+    of ``verify.envelope_grid``'s steps (41 -> 21)."""
+    return max(11, (n - 1) // 2 + 1)
 
 
 def verify_block(design, spec, sim: dict | None = None, env: Envelope | None = None,
@@ -227,6 +242,7 @@ def verify_block(design, spec, sim: dict | None = None, env: Envelope | None = N
         return (dict({k: None for k in keys}, start_inside=False, not_covered=reasons),
                 "fail", "P is not positive definite: V1 has no bounded level set")
     env = env or envelope_of(design, spec, bm)
+    is_current = isinstance(env, current_env.CurrentEnvelope)
     if not env.level > 0:
         return (dict(env.to_dict(), start_inside=False, not_covered=reasons), "fail",
                 f"no level is certified ({env.binding})")
@@ -239,12 +255,24 @@ def verify_block(design, spec, sim: dict | None = None, env: Envelope | None = N
     if _RECHECKS.get(rkey, (None,))[0] is not env:  # the recheck does not depend on the start
         if len(_RECHECKS) > 64:
             _RECHECKS.clear()
-        _RECHECKS[rkey] = (env, recheck(env, design, ves, path, law, alloc, samples=n,
-                                        seed=spec.verify.seed))
+        fn = current_check.recheck if is_current else recheck
+        _RECHECKS[rkey] = (env, fn(env, design, ves, path, law, alloc, samples=n,
+                                   seed=spec.verify.seed))
     rc = _RECHECKS[rkey][1]
     i0 = spec.simulation.initial
-    inside = start_inside(env, path, [i0.x, i0.y, i0.psi], [i0.u, i0.v, i0.r])
-    block = dict(env.to_dict(), start_inside=bool(inside and not reasons),
+    eta0, nu0 = [i0.x, i0.y, i0.psi], [i0.u, i0.v, i0.r]
+    if is_current:  # V_T of the start as the simulation starts it (q_hat = q, V_hat = 0)
+        cur = spec.simulation.plant.current
+        V_c = cur.speed * np.array([np.cos(cur.direction), np.sin(cur.direction)])
+        start_V_T = current_env.start_V_T(env, path, eta0, nu0, V_c)
+        inside = start_V_T <= env.level
+    else:
+        inside = start_inside(env, path, eta0, nu0)
+    if is_current:
+        extra = dict(start_V_T=start_V_T)
+    else:
+        extra = {}
+    block = dict(env.to_dict(), **extra, start_inside=bool(inside and not reasons),
                  not_covered=reasons,
                  recheck=dict(ok=rc["ok"], checks=rc["checks"], samples=rc["samples"],
                               saturated=rc["saturated"], thrust_max=rc["thrust_max"]))
@@ -253,7 +281,9 @@ def verify_block(design, spec, sim: dict | None = None, env: Envelope | None = N
         status = "fail"
         problems.append("recheck failed: " + ", ".join(k for k, v in rc["checks"].items()
                                                        if not v))
-    V1 = np.asarray(sim["V1"]) if sim is not None and not reasons else np.zeros(0)
+    V1 = np.zeros(0)  # V1, or V_T for the current law, along the run
+    if sim is not None and not reasons:
+        V1 = (current_check.run_V_T(env, sim) if is_current else np.asarray(sim["V1"]))
     entry = np.flatnonzero(V1 <= env.level)  # from here on the run is certified
     if entry.size:
         i = int(entry[0])
@@ -273,7 +303,8 @@ def verify_block(design, spec, sim: dict | None = None, env: Envelope | None = N
                             f"V1 rise {rise:.3g} m^2")
     if V1.size and block["start_inside"] != bool(V1[0] <= env.level):
         status = "fail"
-        problems.append(f"the run's V1(0) = {float(V1[0]):.6g} m^2 and the spec's start "
+        problems.append(f"the run's {'V_T' if is_current else 'V1'}(0) = "
+                        f"{float(V1[0]):.6g} m^2 and the spec's start "
                         f"(inside: {block['start_inside']}) disagree about the level")
     where = "inside" if block["start_inside"] else "outside (not certified)" + (
         f", enters at t = {block['run']['enters_envelope_at']:.1f} s" if "run" in block else "")

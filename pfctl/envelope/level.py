@@ -95,6 +95,15 @@ class _Model:
     """``dA/dp`` [1/s per m/s] (``A`` is affine in ``p``; checked)."""
     R_y: float
     R_s: float
+    tau_extra: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """Bound per body axis of any further additive term of ``tau_cmd`` [N, N, N m] (e.g.
+    a saturated force-bias estimate): THE one place to add it; :func:`extra_force` turns
+    it into a per-thruster bound that every cell bound adds (both laws)."""
+
+
+def extra_force(m: _Model) -> np.ndarray:
+    """``sup |T^+ tau_b|_i`` over ``|tau_b,j| <= tau_extra_j``: ``|T^+| tau_extra`` (nt,) [N]."""
+    return np.abs(m.T_pinv) @ np.asarray(m.tau_extra, float)
 
 
 def _model(design, vessel, law, allocator=None) -> _Model:
@@ -144,9 +153,17 @@ def force_terms(m: _Model, s1, y1, e, kappa):
     Returns ``f0 (n, nt)``, ``H (n, 2, nt, 3)`` (at both ends of the range: the true one is
     their convex combination) and ``c (n, nt)``: ``f = T^+ tau = f0 + H(p) z + z_u c``.
     """
+    psi_f, phi, g0, g, L = kinematic_terms(m.ctrl.kin, s1, y1, e, kappa)
+    return assemble(m, phi, g0, g, L)
+
+
+def assemble(m: _Model, phi, g0, g, L):
+    """``(f0, H, c)`` of :func:`force_terms` from the kinematic pieces of any law of the
+    form ``u = K z + B^-1 (phi_dot - A(p) phi - P^-1 (Kz z + L^T)/(2 mu))`` with
+    ``phi_dot = e3 (g0 + g . z)`` (the current law adds its estimate-rate part to ``f0``'s
+    bound separately)."""
     c = m.ctrl
     ves, law, mu = c.vessel, c.kin, c.mu
-    psi_f, phi, g0, g, L = kinematic_terms(law, s1, y1, e, kappa)
     M = ves.B_u @ c.Binv                                  # tau = B_u K z + M ff
     Pinv = c.Pinv
     a = (np.outer(g0, M[:, 2]) - phi @ (M @ ves.A(law.u_d)).T - L @ (M @ Pinv).T / (2 * mu))
@@ -166,10 +183,14 @@ def thrust_bound_at(m: _Model, s1, y1, e, kappa):
     ``sup |h . z| = rho |P^-1/2 h|``; the ``z_u`` cross term with ``|z_u| <= rho
     sqrt(P^-1_11)``. Both (n, nt).
     """
-    f0, H, cz = force_terms(m, s1, y1, e, kappa)
+    return z_bound(m, *force_terms(m, s1, y1, e, kappa))
+
+
+def z_bound(m: _Model, f0, H, cz):
+    """``(|f0| + extra_force, beta)`` of :func:`thrust_bound_at` from the split."""
     Pinv = m.ctrl.Pinv
     lin = np.sqrt(np.einsum("nkti,ij,nktj->nkt", H, Pinv, H)).max(axis=1)
-    return np.abs(f0), lin + np.abs(cz) * np.sqrt(Pinv[0, 0])
+    return np.abs(f0) + extra_force(m), lin + np.abs(cz) * np.sqrt(Pinv[0, 0])
 
 
 def _grid_bound(m: _Model, c: float, kappa: float, n: int):
@@ -210,22 +231,25 @@ def _grid_bound(m: _Model, c: float, kappa: float, n: int):
 
 def _cell_bound(F):
     """Upper bound of a function over each grid cell from its node values ``F``
-    (n0, n1, n2, k): the largest vertex value plus a Lipschitz margin.
+    (n0, ..., n_{d-1}, k) (any number ``d`` of grid axes): the largest vertex value plus a
+    Lipschitz margin.
 
     Every point of a cell is within half a step, per axis, of its nearest vertex, so
     ``sup_cell F <= max_vertices F + sum_ax L_ax h_ax / 2``. ``L_ax h_ax`` is estimated
     as ``LIPSCHITZ_SAFETY`` times the largest difference along ``ax`` on the cell's
-    edges and on those of its neighbouring cells (the 3x3x3 block). Returns
-    ``(bound, margin)``, each (n0-1, n1-1, n2-1, k).
+    edges and on those of its neighbouring cells (the 3^d block). Returns
+    ``(bound, margin)``, each (n0-1, ..., k).
     """
-    def cellmax(G, axes=(0, 1, 2)):
-        for ax in axes:
+    nd = F.ndim - 1
+
+    def cellmax(G, axes=None):
+        for ax in range(nd) if axes is None else axes:
             G = np.maximum(np.take(G, range(G.shape[ax] - 1), axis=ax),
                            np.take(G, range(1, G.shape[ax]), axis=ax))
         return G
 
     def dilate(G):
-        for ax in range(3):
+        for ax in range(nd):
             P = np.pad(G, [(1, 1) if a == ax else (0, 0) for a in range(G.ndim)],
                        mode="edge")
             G = np.maximum(np.maximum(np.take(P, range(0, G.shape[ax]), axis=ax),
@@ -234,9 +258,9 @@ def _cell_bound(F):
         return G
 
     margin = 0.0
-    for ax in range(3):
+    for ax in range(nd):
         dq = np.abs(np.diff(F, axis=ax))                  # along ax: already cell-sized
-        dq = cellmax(dq, tuple(a for a in range(3) if a != ax))
+        dq = cellmax(dq, tuple(a for a in range(nd) if a != ax))
         margin = margin + LIPSCHITZ_SAFETY * dilate(dq) / 2
     return cellmax(F) + margin, margin
 

@@ -53,8 +53,8 @@ def errors_at_closest(env, path, eta, nu, hint=None, window: float = 0.0):
     return s1, y1, psi_f, nu - phi
 
 
-def start_box(env, path, box: dict, targets: int = 8,
-              margin: float = 1e-3) -> tuple[dict, float, float]:
+def start_box(env, path, box: dict, targets: int = 8, margin: float = 1e-3,
+              ratio=None) -> tuple[dict, float, float]:
     """A box in ``S_c`` shrunk so that every start a user builds from it is inside
     ``S_c`` as the simulation sees it. Returns ``(box, s1_factor, scale)``.
 
@@ -67,7 +67,9 @@ def start_box(env, path, box: dict, targets: int = 8,
     near-affine on the box, so the maximum sits at a corner; the random starts of the
     tests check the interior). First ``s1_max`` alone is shrunk (bisection on its factor:
     a start's own ``s1`` is 0, so that axis costs the user least), then, if even
-    ``s1_max = 0`` is too much, the whole box.
+    ``s1_max = 0`` is too much, the whole box. ``ratio(s, X, window)``: the largest
+    ``V1 / c`` of the starts ``X`` (rows ``s1, y1, e, z``) at targets ``s`` once
+    re-errored (default: this module's maps, the law without current).
     """
     import itertools
 
@@ -84,11 +86,14 @@ def start_box(env, path, box: dict, targets: int = 8,
     s = np.repeat(np.asarray(ss, float), len(signs))
     S = np.tile(signs, (len(ss), 1))
 
+    def base_ratio(s, X, window):
+        eta, nu = state_from_errors(env.law, path, s, X[:, 0], X[:, 1], X[:, 2], X[:, 3:])
+        err = errors_at_closest(env, path, eta, nu, hint=s, window=window)
+        return float(np.max(env.V1(*err))) / env.level
+
     def worst(f, k):
         X = S * (k * h * np.r_[f, np.ones(5)])
-        eta, nu = state_from_errors(env.law, path, s, X[:, 0], X[:, 1], X[:, 2], X[:, 3:])
-        err = errors_at_closest(env, path, eta, nu, hint=s, window=2 * h[0] + 1.0)
-        return float(np.max(env.V1(*err))) / env.level
+        return (ratio or base_ratio)(s, X, 2 * h[0] + 1.0)
 
     ok = 1 - margin
     f, k = 1.0, 1.0

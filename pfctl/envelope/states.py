@@ -44,13 +44,20 @@ def not_covered(spec, model=None) -> list[str]:
     s = spec.simulation
     model = model or build(spec)
     out = []
-    if s.controller != "kaminer" or s.law != "feedforward" or (
+    if s.controller != "kaminer" or s.law not in ("feedforward", "feedforward_current") or (
             spec.guidance.approach_sign != "corrected"):
         out.append(LAW_REASON)
     if s.plant.model != "nominal":
         out.append("plant is not the controller's model")
-    if s.plant.current.speed > 0:
-        out.append("current is not covered")
+    cur = s.plant.current
+    if s.law == "feedforward_current":  # a constant current up to current_max is covered
+        if cur.turn_rate != 0:
+            out.append("a turning current is not covered (the envelope is for a constant "
+                       "current)")
+        if cur.speed > spec.design.current_max:
+            out.append("current above design.current_max is not covered")
+    elif cur.speed > 0:
+        out.append("current is not covered (use simulation.law: feedforward_current)")
     th = model.vessel.thrusters
     if (s.allocation and th is not None and th.time_constant is not None
             and np.any(np.asarray(th.time_constant) > 0)):
