@@ -52,6 +52,10 @@ def recheck(env: CurrentEnvelope, design, vessel, path, law, allocator=None,
         for boundary in (True, False):
             n = samples
             zeta = _ball(rng, n, 10, boundary)
+            if boundary:  # a third with the estimate converged (xi = 0): the box's case
+                k3 = n // 3
+                zeta[:k3, 6:] = 0.0
+                zeta[:k3] /= np.linalg.norm(zeta[:k3], axis=1, keepdims=True)
             j = rng.choice(segs, n)
             s = path.s0[j] + path.seg_len[j] * (0.02 + 0.96 * rng.random(n))
             r = np.sqrt(2 * c)
@@ -65,7 +69,7 @@ def recheck(env: CurrentEnvelope, design, vessel, path, law, allocator=None,
             ang = rng.uniform(0, 2 * np.pi, n)
             rad = r0 * np.sqrt(rng.random(n))
             if boundary:
-                rad[: n // 4] = r0  # the current's own boundary too
+                rad[n // 3: 2 * (n // 3)] = r0  # the current's own boundary too
             V_c = np.stack([rad * np.cos(ang), rad * np.sin(ang)], -1)
             V_hat = V_c - V_t
             Vu = np.stack([np.asarray(a, float) for a in claw.sat.apply(V_hat[:, 0],

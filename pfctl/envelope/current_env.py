@@ -52,6 +52,8 @@ class CurrentEnvelope(Envelope):
     current_max: float = 0.0
     q_tilde_max: float = 0.0
     """``sup |q~|`` on the set [m], ``sqrt(c (P_o^-1)_11 / beta)``."""
+    estimate_max: float = 0.0
+    """``sup |Vu|`` on the set [m/s] (:func:`estimate_radius`), the disk the bound covers."""
 
     @property
     def observer_error_max(self) -> float:
@@ -96,6 +98,7 @@ class CurrentEnvelope(Envelope):
         out.update(
             lyapunov="V_T = V1 + beta W_o (docs/theory.md sec. 9.5); level is V_T's",
             beta=self.beta, current_max=self.current_max, q_tilde_max=self.q_tilde_max,
+            estimate_max=self.estimate_max,
             observer_assumption=("box and per_axis: the estimate has converged at the start "
                                  "(W_o = 0), any constant current up to current_max; "
                                  "a start with observer error xi is inside iff "
@@ -154,13 +157,14 @@ def thrust_bound_at(m, claw, s1, y1, e, kappa, cs, cy, vdot_max: float):
     return A0 + np.linalg.norm(Gf, axis=-1) * vdot_max, beta
 
 
-def _grid_bound(m, claw, c: float, kappa: float, n: int, vdot_max: float, n_c: int = N_C):
+def _grid_bound(m, claw, c: float, kappa: float, n: int, vdot_max: float, n_c: int = N_C,
+                r_est: float | None = None):
     """Certified ``sup |f_i| / f_max_i`` over ``{V1 <= c}`` and every estimate
-    ``|c^| <= r1``, per thruster, and the Lipschitz share (5-axis cells: ``xi`` as in
-    :func:`pfctl.envelope.level._grid_bound`, ``c^`` on ``[-r1, r1]^2``, cells meeting
-    the disk kept)."""
+    ``|c^| <= r_est`` (default ``r1``), per thruster, and the Lipschitz share (5-axis
+    cells: ``xi`` as in :func:`pfctl.envelope.level._grid_bound`, ``c^`` on
+    ``[-r_est, r_est]^2``, cells meeting the disk kept)."""
     law, mu = m.ctrl.kin, m.ctrl.mu
-    r1 = claw.sat.r1
+    r1 = claw.sat.r1 if r_est is None else float(r_est)
     r = np.sqrt(2.0 * c)
     xs = np.linspace(-1.0, 1.0, n)
     half = np.linspace(0.0, 1.0, n // 2 + 1)
@@ -228,6 +232,14 @@ def q_tilde_max(c: float, beta: float, Po) -> float:
     return float(np.sqrt(c * np.linalg.inv(Po)[0, 0] / beta))
 
 
+def estimate_radius(claw, c: float, beta: float, Po) -> float:
+    """``sup |Vu|`` on ``{V_T <= c}`` for currents up to ``r0`` [m/s]:
+    ``min(r1, r0 + V~_max)``, ``V~_max = sqrt(c (P_o^-1)_22 / beta)`` (``S`` is 1-Lipschitz
+    and the identity on ``|V| <= r0``, so ``|S(V_c - V~) - V_c| <= |V~|``)."""
+    v = float(np.sqrt(c * np.linalg.inv(Po)[1, 1] / beta))
+    return float(min(claw.sat.r1, claw.sat.r0 + v))
+
+
 def compute(design, spec, vessel, path, law, allocator=None, n: int = 21,
             limits: dict | None = None, tau_extra=None) -> CurrentEnvelope:
     """The envelope of the current law (see the module docstring); ``limits``: stored
@@ -243,7 +255,8 @@ def compute(design, spec, vessel, path, law, allocator=None, n: int = 21,
     def bounds(cc, nn=n):
         if (cc, nn) not in memo:
             vd = k2 * q_tilde_max(cc, beta, Po)
-            memo[(cc, nn)] = [_grid_bound(m, claw, cc, k, nn, vd, N_C if nn == n else 5)
+            memo[(cc, nn)] = [_grid_bound(m, claw, cc, k, nn, vd, N_C if nn == n else 5,
+                                          estimate_radius(claw, cc, beta, Po))
                               for k in curv]
         return memo[(cc, nn)]
 
@@ -281,7 +294,8 @@ def compute(design, spec, vessel, path, law, allocator=None, n: int = 21,
         per_axis=per_axis, limits={k: float(v) for k, v in lim.items()}, binding=binding,
         thrust_bound=tb, lipschitz_share=share, curvatures=curv, law=law,
         P=np.asarray(P, float), mu=mu, claw=claw, beta=beta, Po=Po,
-        current_max=float(claw.sat.r0), q_tilde_max=q_tilde_max(c, beta, Po))
+        current_max=float(claw.sat.r0), q_tilde_max=q_tilde_max(c, beta, Po),
+        estimate_max=estimate_radius(claw, c, beta, Po))
     if not c > 0:
         return env
     box, f, k = start_box(env, path, env.box, ratio=_start_ratio(env, path))
