@@ -290,3 +290,18 @@ def test_specs_the_certificate_does_not_cover(circle):
         update={"initial": ini})})
     block, _, _ = E.verify_block(c["design"], sp, env=c["env"], samples=1000)
     assert block["start_inside"] is False and block["y1_max"] > 0
+
+
+def test_cell_bound_against_dense_sampling(circle):
+    """Random points in every kept cell (8 per cell, ~3e5 points, both y1 halves) stay
+    below the cell bound; the vertex maximum alone (margin removed) is exceeded somewhere,
+    so the margin is needed and the check can fail. On paper_circle the sample uses about
+    5 % of the margin (``used``): halving the safety factor would still pass here."""
+    from pfctl.envelope.cellcheck import dense_check
+
+    c = circle
+    m = E._model(c["design"], c["ves"], c["law"], c["al"])
+    r = dense_check(m, c["env"].level, float(c["path"].k[0]), 41, per_cell=8, seed=13)
+    assert r["violations"] == 0 and r["used"] <= 1.0
+    assert r["used"] > 0.0  # without the margin the bound fails on the sample
+    assert r["points"] > 1e5
