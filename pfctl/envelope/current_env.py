@@ -293,6 +293,7 @@ def compute(design, spec, vessel, path, law, allocator=None, n: int = 21,
         level=c, box=_box(c, law, P, mu) if c > 0 else dict.fromkeys(per_axis, 0.0),
         per_axis=per_axis, limits={k: float(v) for k, v in lim.items()}, binding=binding,
         thrust_bound=tb, lipschitz_share=share, curvatures=curv, law=law,
+        thrust_bound_estimate=tb, thrust_bound_method="lipschitz_estimate",
         P=np.asarray(P, float), mu=mu, claw=claw, beta=beta, Po=Po,
         current_max=float(claw.sat.r0), q_tilde_max=q_tilde_max(c, beta, Po),
         estimate_max=estimate_radius(claw, c, beta, Po))

@@ -52,13 +52,18 @@ class Envelope:
     """The largest level each condition allows [m^2]; ``level`` is their minimum."""
     binding: str
     thrust_bound: np.ndarray
-    """Certified bound of ``max |f_i| / f_max_i`` over ``S_c``, per thruster [-]."""
+    """Proven bound of ``max |f_i| / f_max_i`` over ``S_c``, per thruster [-] (interval
+    enclosures, :func:`rigorous_bound`; cells are bisected only until they clear
+    ``1 - SAT_RTOL``, so a thruster near the limit reads close to it)."""
     lipschitz_share: np.ndarray
-    """Share of each thruster's bound that is Lipschitz margin [-]."""
+    """Share of each thruster's *estimated* bound (``thrust_bound_estimate``, the level
+    search's vertex maximum plus Lipschitz margin) that is margin [-]."""
     curvatures: tuple  # path curvatures covered [1/m]
     law: KinematicLaw = field(repr=False)
     P: np.ndarray = field(repr=False)
     mu: float = 0.0
+    thrust_bound_estimate: np.ndarray | None = None
+    """The level search's bound (vertex maximum plus an estimated Lipschitz margin) [-]."""
     box_scale: float = 1.0
     box_s1_factor: float = 1.0
     """``box`` is the largest-volume box of ``S_c`` with ``s1_max`` times
@@ -71,6 +76,9 @@ class Envelope:
         zPz = np.einsum("...i,ij,...j->...", np.asarray(z, float), self.P, np.asarray(z, float))
         return self.law.V(s1, y1, psi_f) + self.mu * zPz
 
+    thrust_bound_method: str = "interval"
+    """``interval`` (proven) or ``lipschitz_estimate`` (the current law, sec. 6.10.11)."""
+
     def to_dict(self) -> dict:
         """The ``envelope`` block of verify.json (without ``start_inside``)."""
         return dict(**self.box, level=self.level,
@@ -80,6 +88,9 @@ class Envelope:
                     box_scale=self.box_scale, box_s1_factor=self.box_s1_factor,
                     per_axis=self.per_axis, limits=self.limits, binding=self.binding,
                     thrust_bound=self.thrust_bound.tolist(),
+                    thrust_bound_method=self.thrust_bound_method,
+                    thrust_bound_estimate=(None if self.thrust_bound_estimate is None
+                                           else self.thrust_bound_estimate.tolist()),
                     lipschitz_share=self.lipschitz_share.tolist(),
                     curvatures=list(self.curvatures))
 
@@ -191,6 +202,17 @@ def z_bound(m: _Model, f0, H, cz):
     Pinv = m.ctrl.Pinv
     lin = np.sqrt(np.einsum("nkti,ij,nktj->nkt", H, Pinv, H)).max(axis=1)
     return np.abs(f0) + extra_force(m), lin + np.abs(cz) * np.sqrt(Pinv[0, 0])
+
+
+def rigorous_bound(m: _Model, c: float, curvatures, n: int) -> tuple[np.ndarray, bool]:
+    """Proven ``sup_{S_c} |f_i| / f_max_i`` per thruster (max over the curvatures) and
+    whether all are below ``1 - SAT_RTOL``: interval enclosures on the ``n``-grid's cells,
+    bisected where they reach the limit (:func:`pfctl.envelope.interval.certify`)."""
+    from .interval import certify
+
+    rs = [certify(m, c, k, n, 1 - SAT_RTOL) for k in curvatures]
+    return (np.max([r["bound"] for r in rs], axis=0),
+            all(r["certified"] for r in rs))
 
 
 def _grid_bound(m: _Model, c: float, kappa: float, n: int):
@@ -405,10 +427,18 @@ def compute(design, vessel, path, law: KinematicLaw, allocator=None, n: int = 41
         lim = dict({k: float(v) for k, v in limits.items()}, **closed_form_limits(m))
     binding = min(lim, key=lim.get)
     c = float(lim[binding])
+    rig = rigorous_bound(m, c, curv, n) if c > 0 else (np.zeros(len(m.f_max)), True)
+    if limits is None and not rig[1]:  # the estimate's level is refuted: the proven one
+        lim["thrust"] = _bisect(lambda cc: rigorous_bound(m, cc, curv, n)[1],
+                                lim["thrust"], rtol=5e-3)
+        binding = min(lim, key=lim.get)
+        c = float(lim[binding])
+        rig = rigorous_bound(m, c, curv, n) if c > 0 else (np.zeros(len(m.f_max)), True)
     bounds = memo.get((c, n)) or [_grid_bound(m, c, k, n) for k in curv]
     k = np.argmax([b for b, _ in bounds], axis=0)
-    tb = np.array([bounds[kk][0][i] for i, kk in enumerate(k)])
+    tb_est = np.array([bounds[kk][0][i] for i, kk in enumerate(k)])
     share = np.array([bounds[kk][1][i] for i, kk in enumerate(k)])
+    tb = rig[0]
     mu, P = m.ctrl.mu, design.P
     sh = 1 - 1e-9  # strictly inside
     per_axis = dict(y1_max=float(np.sqrt(2 * c)) * sh, s1_max=float(np.sqrt(2 * c)) * sh,
@@ -418,7 +448,8 @@ def compute(design, vessel, path, law: KinematicLaw, allocator=None, n: int = 41
     env = Envelope(level=c, box=_box(c, law, P, mu), per_axis=per_axis,
                    limits={k: float(v) for k, v in lim.items()}, binding=binding,
                    thrust_bound=tb, lipschitz_share=share,
-                   curvatures=curv, law=law, P=np.asarray(P, float), mu=mu)
+                   curvatures=curv, law=law, P=np.asarray(P, float), mu=mu,
+                   thrust_bound_estimate=tb_est)
     if not c > 0:
         return env
     box, f, k = start_box(env, path, env.box)

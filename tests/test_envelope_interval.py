@@ -1,0 +1,105 @@
+"""The rigorous cell bound (pfctl/envelope/interval.py, docs/theory.md sec. 6.10.2a):
+interval arithmetic that encloses, the law on intervals equal to the law at points, the
+enclosure against dense sampling, and branch and bound at and above the level."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pfctl import envelope as E
+from pfctl.envelope import interval as IV
+
+
+@pytest.fixture(scope="module")
+def pc(config_design):
+    spec, design = config_design("paper_circle")
+    ves, path, law, al = E.built(spec)
+    m = E._model(design, ves, law, al)
+    c = E.compute(design, ves, path, law, al).level
+    return dict(m=m, c=c, kappa=float(path.k[0]), law=law)
+
+
+def _rand_iv(rng, n, lo=-3.0, hi=3.0, width=1.0):
+    a = rng.uniform(lo, hi, n)
+    return IV.Iv(a, a + rng.uniform(0, width, n))
+
+
+def _inside(rng, x, k=64):
+    return x.lo[None] + rng.random((k,) + x.lo.shape) * (x.hi - x.lo)[None]
+
+
+def test_interval_operations_enclose():
+    """Every operation's result contains the operation on every point of its inputs."""
+    rng = np.random.default_rng(1)
+    x, y = _rand_iv(rng, 500), _rand_iv(rng, 500)
+    pos = _rand_iv(rng, 500, 0.2, 3.0)
+    unit = _rand_iv(rng, 500, -0.95, 0.5, 0.4)
+    X, Y, Pp, U = (_inside(rng, v) for v in (x, y, pos, unit))
+    cases = [(x + y, X + Y), (x - y, X - Y), (x * y, X * Y), (x / pos, X / Pp),
+             (2.5 - x, 2.5 - X), (x**2, X**2), (x**3, X**3), (np.cos(x * 3.0), np.cos(3 * X)),
+             (np.sin(x * 3.0), np.sin(3 * X)), (np.arcsin(unit), np.arcsin(U)),
+             (np.sqrt(pos), np.sqrt(Pp)), (IV._sinc(0.5 * x), np.sinc(0.5 * X / np.pi)),
+             (IV._dsinc(0.5 * x), IV._dsinc_pt(0.5 * X))]
+    for k, (iv, pts) in enumerate(cases):
+        assert np.all(pts >= iv.lo[None]) and np.all(pts <= iv.hi[None]), k
+    # the extrema inside an interval are found, not only the end points
+    c = np.cos(IV.Iv(np.array([-0.1, 3.0]), np.array([0.1, 3.3])))
+    assert c.hi[0] >= 1.0 and c.lo[1] <= -1.0
+    endpoints_only = np.maximum(np.cos(-0.1), np.cos(0.1))
+    assert endpoints_only < 1.0  # a cos by its end points would miss the maximum
+
+
+def test_the_law_on_intervals_is_the_law(pc):
+    """At degenerate intervals (points) the enclosures equal thrust_bound_at (the law's own
+    force split), on both sides of y1 = 0."""
+    rng = np.random.default_rng(2)
+    n = 300
+    s1, y1, e = rng.uniform(-12, 12, n), rng.uniform(-12, 12, n), rng.uniform(-0.12, 0.12, n)
+    A0, b = E.thrust_bound_at(pc["m"], s1, y1, e, pc["kappa"])
+    for side in (1.0, -1.0):
+        k = np.sign(y1) == side
+        a2, b2 = IV.cell_bound(pc["m"], IV.Iv(s1[k]), IV.Iv(y1[k]), IV.Iv(e[k]), pc["kappa"],
+                               side)
+        assert np.allclose(a2, A0[k], rtol=1e-11, atol=1e-12 * A0.max())
+        assert np.allclose(b2, b[k], rtol=1e-11, atol=1e-12 * b.max())
+
+
+def test_enclosure_against_dense_sampling_and_a_halved_box(pc):
+    """Random cells of the grid's size in the set: 200 points each stay inside the
+    enclosure; the enclosure of the half-width box (a mutation: a 'Lipschitz constant'
+    halved) is exceeded by some point of the full cell."""
+    m, law, c = pc["m"], pc["law"], pc["c"]
+    rng = np.random.default_rng(3)
+    r = np.sqrt(2 * c)
+    h = np.array([r, r, np.sqrt(law.gamma) * r]) * 2 / 40  # the 41-grid's cell
+    n = 400
+    lo = rng.uniform(-0.55, 0.55, (n, 3)) * np.array([r, r, np.sqrt(law.gamma) * r])
+    lo[:, 1] = np.abs(lo[:, 1])  # side +
+    hi = lo + h
+    A0, beta = IV.cell_bound(m, IV.Iv(lo[:, 0], hi[:, 0]), IV.Iv(lo[:, 1], hi[:, 1]),
+                             IV.Iv(lo[:, 2], hi[:, 2]), pc["kappa"], 1.0)
+    mid, q = 0.5 * (lo + hi), 0.25 * h
+    A0h, betah = IV.cell_bound(m, *(IV.Iv(mid[:, j] - q[j], mid[:, j] + q[j]) for j in range(3)),
+                               pc["kappa"], 1.0)
+    k = 200
+    pts = lo[None] + rng.random((k, n, 3)) * h
+    a_pt, b_pt = E.thrust_bound_at(m, pts[..., 0].ravel(), pts[..., 1].ravel(),
+                                   pts[..., 2].ravel(), pc["kappa"])
+    a_pt, b_pt = a_pt.reshape(k, n, -1), b_pt.reshape(k, n, -1)
+    assert np.all(a_pt <= A0[None]) and np.all(b_pt <= beta[None])
+    assert np.any(a_pt > A0h[None]) or np.any(b_pt > betah[None])
+
+
+def test_branch_and_bound_at_and_above_the_level(pc):
+    """The level of paper_circle is proven; twice the level is not (the sampled recheck
+    saturates there, sec. 6.10.6), and a single pass without bisection does not prove the
+    level (the bisection is what makes the enclosure tight)."""
+    m, c, k = pc["m"], pc["c"], pc["kappa"]
+    ok = IV.certify(m, c, k, 41, 1 - E.SAT_RTOL)
+    assert ok["certified"] and np.all(ok["bound"] < 1 - E.SAT_RTOL)
+    assert not IV.certify(m, 2 * c, k, 41, 1 - E.SAT_RTOL)["certified"]
+    assert not IV.certify(m, c, k, 41, 1 - E.SAT_RTOL, max_depth=0)["certified"]
+    # the proven bound dominates the sampled maximum of the controller's own command
+    env_bound = ok["bound"].max()
+    assert env_bound >= 0.885
