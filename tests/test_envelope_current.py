@@ -203,3 +203,32 @@ def test_verify_reports_the_envelope_of_current_circle(cur):
     VT = CC.run_V_T(cur["env"], tr.data)
     assert np.allclose(VT, tr["V_T"], rtol=1e-9, atol=1e-9 * cur["env"].level)
     assert b["start_V_T"] == pytest.approx(VT[0], rel=1e-6)
+
+
+def test_the_crab_law_on_intervals(cur):
+    """interval_current encloses the current law's node bound: equal at points (both
+    sides of y1 = 0) and above 100 random points of each of 100 small random boxes."""
+    from pfctl.envelope import interval_current as IC
+    from pfctl.envelope.interval import Iv
+
+    m, claw, k = cur["m"], cur["env"].claw, float(cur["path"].k[0])
+    rng = np.random.default_rng(8)
+    n = 200
+    x = [rng.uniform(-6, 6, n), rng.uniform(-6, 6, n), rng.uniform(-0.06, 0.06, n),
+         rng.uniform(-0.4, 0.4, n), rng.uniform(-0.4, 0.4, n)]
+    A0, b = CE.thrust_bound_at(m, claw, x[0], x[1], x[2], k, x[3], x[4], 1e-5)
+    for side in (1.0, -1.0):
+        sel = np.sign(x[1]) == side
+        a2, b2 = IC.cell_bound(m, claw, *(Iv(v[sel]) for v in x), k, side, 1e-5)
+        assert np.allclose(a2, A0[sel], rtol=1e-11) and np.allclose(b2, b[sel], rtol=1e-11)
+    nb = 100
+    lo = np.stack([v[:nb] for v in x], -1)
+    lo[:, 1] = np.abs(lo[:, 1])
+    h = np.array([0.3, 0.3, 0.003, 0.05, 0.05])
+    A0c, bc = IC.cell_bound(m, claw, *(Iv(lo[:, j], lo[:, j] + h[j]) for j in range(5)), k,
+                            1.0, 1e-5)
+    pts = lo[None] + rng.random((100, nb, 5)) * h
+    p = [pts[..., j].ravel() for j in range(5)]
+    a_pt, b_pt = CE.thrust_bound_at(m, claw, p[0], p[1], p[2], k, p[3], p[4], 1e-5)
+    assert np.all(a_pt.reshape(100, nb, -1) <= A0c[None])
+    assert np.all(b_pt.reshape(100, nb, -1) <= bc[None])

@@ -185,10 +185,7 @@ def cell_bound(m, s1: Iv, y1: Iv, e: Iv, kappa: float, side: float):
     """Enclosures ``(sup |f0_i|, sup beta_i)`` (n, nt) [N] over the boxes ``s1 x y1 x e``
     (all on the ``side`` of ``y1 = 0``): :func:`pfctl.envelope.level.thrust_bound_at`'s
     terms, with ``tau_extra`` added to ``|f0|``."""
-    from .level import extra_force
-
-    c = m.ctrl
-    law, ves, mu = c.kin, c.vessel, c.mu
+    law = m.ctrl.kin
     D = ad.Dual
     psi_f = e + _delta(law, y1, side)[0]
     r_d, sd, _, dy = _yaw_rate(law, s1, y1, psi_f, kappa, side)
@@ -206,6 +203,18 @@ def cell_bound(m, s1: Iv, y1: Iv, e: Iv, kappa: float, side: float):
     e_ = psi_f - _delta(law, y1, side)[0]   # = e, kept as the law computes it
     gy = y1 - e_ * dy / law.gamma
     L = (s1 * cf + gy * sf, -1.0 * (s1 * sf) + gy * cf, e_ / law.gamma)
+    return assemble(m, r_d, g0, g, L)
+
+
+def assemble(m, r_d, g0, g, L, extra=0.0):
+    """``(sup |f0_i| + tau_extra part + extra_i, sup beta_i)`` (n, nt) [N] from enclosures
+    of ``r_d``, ``g0``, ``g`` (3) and ``L`` (3): :func:`pfctl.envelope.level.assemble`
+    and :func:`pfctl.envelope.level.z_bound` on intervals (``extra``: a further (n, nt)
+    bound added to ``|f0|``, e.g. the current law's ``Vu_dot`` part)."""
+    from .level import extra_force
+
+    c = m.ctrl
+    law, ves, mu = c.kin, c.vessel, c.mu
     M = ves.B_u @ c.Binv
     T = m.T_pinv
     nt = T.shape[0]
@@ -229,7 +238,7 @@ def cell_bound(m, s1: Iv, y1: Iv, e: Iv, kappa: float, side: float):
             lin = np.maximum(lin, np.sqrt(sum(vk.sup_abs() ** 2 for vk in v)))
         cz = _lin([A1m[i, 2]], [r_d], A1m[i, 0] * law.u_d + A1m[i, 1] * law.v_d)
         beta.append(_up(lin + cz.sup_abs() * np.sqrt(c.Pinv[0, 0])))
-    return (np.stack(f0_abs, -1) + extra_force(m)[None], np.stack(beta, -1))
+    return (_up(np.stack(f0_abs, -1) + extra_force(m)[None] + extra), np.stack(beta, -1))
 
 
 # ------------------------------------------------------------------ the grid, bisected
