@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import ad
+from .extra import extra_force
 
 _U = 4.0 * np.finfo(float).eps
 
@@ -211,8 +212,6 @@ def assemble(m, r_d, g0, g, L, extra=0.0):
     of ``r_d``, ``g0``, ``g`` (3) and ``L`` (3): :func:`pfctl.envelope.level.assemble`
     and :func:`pfctl.envelope.level.z_bound` on intervals (``extra``: a further (n, nt)
     bound added to ``|f0|``, e.g. the current law's ``Vu_dot`` part)."""
-    from .level import extra_force
-
     c = m.ctrl
     law, ves, mu = c.kin, c.vessel, c.mu
     M = ves.B_u @ c.Binv

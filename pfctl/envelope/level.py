@@ -26,6 +26,8 @@ import numpy as np
 
 from ..control import Controller
 from ..guidance import KinematicLaw
+from .extra import extra_force
+from .interval import certify
 from .starts import start_box
 
 SAT_RTOL = 1e-6
@@ -110,11 +112,7 @@ class _Model:
     """Bound per body axis of any further additive term of ``tau_cmd`` [N, N, N m] (e.g.
     a saturated force-bias estimate): THE one place to add it; :func:`extra_force` turns
     it into a per-thruster bound that every cell bound adds (both laws)."""
-
-
-def extra_force(m: _Model) -> np.ndarray:
-    """``sup |T^+ tau_b|_i`` over ``|tau_b,j| <= tau_extra_j``: ``|T^+| tau_extra`` (nt,) [N]."""
-    return np.abs(m.T_pinv) @ np.asarray(m.tau_extra, float)
+    # (pfctl/envelope/extra.py: extra_force)
 
 
 def _model(design, vessel, law, allocator=None) -> _Model:
@@ -208,8 +206,6 @@ def rigorous_bound(m: _Model, c: float, curvatures, n: int) -> tuple[np.ndarray,
     """Proven ``sup_{S_c} |f_i| / f_max_i`` per thruster (max over the curvatures) and
     whether all are below ``1 - SAT_RTOL``: interval enclosures on the ``n``-grid's cells,
     bisected where they reach the limit (:func:`pfctl.envelope.interval.certify`)."""
-    from .interval import certify
-
     rs = [certify(m, c, k, n, 1 - SAT_RTOL) for k in curvatures]
     return (np.max([r["bound"] for r in rs], axis=0),
             all(r["certified"] for r in rs))
