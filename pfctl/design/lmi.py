@@ -384,3 +384,28 @@ def solve_c3_descriptor(P, G, M, S, R, b1, b2, b3, mu, margin=1e-6) -> KzDescrip
     Kz = Si @ K @ Si / a**2
     return KzDescriptorResult(status, 0.5 * (Kz + Kz.T), np.array(Lam.value, float), a, secs,
                               msg)
+
+
+def solve_common_lyapunov(A_list, decay: float, margin: float = 1e-9):
+    """A common quadratic Lyapunov matrix of the matrices ``A_list`` (scaled, one square
+    matrix per vertex): ``X >= I``, ``A_j^T X + X A_j + 2 decay X <= -margin I`` for every
+    ``j``, minimizing ``t`` with ``X <= t I`` (the condition number of ``X``). Returns
+    ``(status, X or None, seconds)``; the caller rechecks ``X`` (docs/theory.md sec. 6.9,
+    :func:`pfctl.design.lag.velocity_margin`)."""
+    import picos
+
+    n = np.asarray(A_list[0]).shape[0]
+    prob = picos.Problem()
+    X = picos.SymmetricVariable("X", n)
+    t = picos.RealVariable("t")
+    eye = np.eye(n)
+    prob.add_constraint(X >> eye)
+    prob.add_constraint(X << t * eye)
+    for j, Aj in enumerate(A_list):
+        Ac = picos.Constant(f"A{j}", np.asarray(Aj, float))
+        prob.add_constraint(Ac.T * X + X * Ac + 2.0 * decay * X << -margin * eye)
+    prob.set_objective("min", t)
+    status, _, secs = _solve(prob)
+    if X.value is None or status != SolveStatus.FEASIBLE:
+        return status, None, secs
+    return status, np.array(X.value, float), secs

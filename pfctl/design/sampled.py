@@ -449,6 +449,13 @@ def _sampled_law(design, vessel, kin, x, kappa):
     return np.concatenate([u, [s_dot]])
 
 
+def local_law(design, vessel, kin, x, kappa):
+    """The law's ``(u, s_dot)`` at ``x = (s1, y1, psi_f, nu)`` on a segment of curvature
+    ``kappa`` (the feedforward law written on the path errors, as the runtime computes it
+    at a sample) [N, N, N m; m/s]; used by :mod:`pfctl.design.lag` as well."""
+    return _sampled_law(design, vessel, kin, x, kappa)
+
+
 def _flow(vessel, kappa, x, w):
     """``x_dot`` of ``(s1, y1, psi_f, nu)`` with held ``u = w[:3]`` and ``s_dot = w[3]``."""
     s1, y1, psi_f, nu = x[0], x[1], x[2], x[3:6]

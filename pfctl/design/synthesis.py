@@ -402,7 +402,30 @@ def synthesize(spec: Spec) -> Design:
                     W=chk["W"], K=chk["K"], P=P, Kz=Kz, Kz_law=Kz_law, attrs=attrs,
                     M_vertices=poly.M, B_vertices=poly.B, certificate=certificate)
     attrs.update(sampled_attrs(spec, design, ves, law, path))
+    attrs.update(lag_attrs(spec, design, ves, law, path))
     return design
+
+
+def lag_attrs(spec: Spec, design: Design, ves, law, path) -> dict:
+    """The thruster-lag certificate (:func:`.lag.summary`) as ``lag_*`` attributes of
+    ``design.h5`` [s, 1/s, -]: ``T_lag_max`` and its parts; at the configured common time
+    constant the rechecked margins and the LMI's ``X``. The whole-loop part is that of the
+    feedforward Kaminer law (``lag_scope``); without thrusters, nothing."""
+    from . import lag
+
+    if ves.thrusters is None:
+        return {}
+    sim = spec.simulation
+    whole = sim.controller == "kaminer" and sim.law == "feedforward"
+    tc = np.asarray(ves.thrusters.time_constant, float)
+    common = bool(np.all(tc == tc[0]))
+    res = lag.summary(design, ves, law if whole else None, path.k if whole else (),
+                      float(tc[0]) if common else 0.0)
+    res["lag_common_time_constant"] = common
+    res["lag_scope"] = ("velocity loop and whole loop at the path" if whole else
+                        "velocity loop only (the whole-loop linearization is of the "
+                        "feedforward law)")
+    return res
 
 
 def sampled_attrs(spec: Spec, design: Design, ves, law, path) -> dict:

@@ -24,7 +24,7 @@ Ultimately ``|y1| <= sqrt(2 V_res)`` for the last region.
 level, :func:`linear_ultimate_bound` gives a first-order bound (peak-to-peak gains of the
 loop linearized at the path, fed with the tail's ``d`` and the current), tight to a factor
 1-3 where ``sqrt(2 V_res)`` is 8-250 times the observed value (docs/theory.md sec. 6.5a).
-A thruster lag is not covered by the certificate: :func:`check_thruster_lag` says so.
+A thruster lag is certified only locally, near the path (:mod:`pfctl.verify.lag`).
 """
 
 from __future__ import annotations
@@ -415,8 +415,9 @@ def check_trajectory(sim: dict, sim_attrs: dict, design, spec, A_of_theta, grid,
                  f"{len(regions)} nested regions)"
                  + (f"; first order: |y1| <= {lin['y1_linear_bound']:.3g} m"
                     if "y1_linear_bound" in lin else "")
-                 + ("; thruster lag not covered by the certificate: its force error "
-                    "M^-1 (tau - tau_cmd) is in d, measured on the run" if lag else ""))
+                 + ("; thruster lag: V1 is not a Lyapunov function of the lagged loop, its "
+                    "force error M^-1 (tau - tau_cmd) is in d, measured on the run (local "
+                    "certificate: 'thruster lag certificate')" if lag else ""))
     if not above.any():
         return Check(name, BOUNDED, float(Vres), "-",
                      f"V1 below the residual levels at every sample; {bound_txt}", detail)
@@ -436,25 +437,6 @@ def _curvature_jumps(sim: dict) -> np.ndarray:
     if k is not None and len(k) > 1:
         out[:-1] = np.abs(np.diff(k)) > 1e-12
     return out
-
-
-def check_thruster_lag(sim: dict, sim_attrs: dict, time_constant) -> Check:
-    """Named statement of what the certificate does not cover (docs/theory.md sec. 6.9).
-
-    The certificate assumes the applied force is the commanded one; with a lag of the
-    propeller shaft speeds (``n_dot = (n_cmd - n)/T``, thrust ``K |n| n``) it is not, and
-    the run is checked only as a bounded one, with ``M^-1 (tau - tau_cmd)`` in the
-    measured disturbance. Status ``bounded`` (not certified), never ``pass``.
-    """
-    tau, tau_cmd = np.asarray(sim["tau"], float), np.asarray(sim["tau_cmd"], float)
-    cap = np.asarray(sim_attrs["tau_max"], float)
-    gap = float(np.max(np.abs(tau - tau_cmd) / cap)) if len(tau) else 0.0
-    T = float(np.max(time_constant))
-    return Check("thruster lag (not certified)", BOUNDED, None, "whole run",
-                 f"shaft-speed time constant {T:g} s: the certificate assumes tau = tau_cmd and "
-                 "does not cover the actuator state; the lag enters 'V1 along trajectory' only "
-                 f"as a measured disturbance (max |tau - tau_cmd| / capacity {gap:.3g})",
-                 {"time_constant_max": T, "max_force_gap_over_capacity": gap})
 
 
 KINK_WINDOW_STEPS = 2.0

@@ -14,13 +14,13 @@ from ..guidance import KinematicLaw
 from .checks import Check, Status
 from .design_spec import check_design_spec
 from .kinematic import check_c1, check_identity
+from .lag import check_thruster_lag
 from .lmi_grid import check_c2, check_c3, check_descriptor, parameter_grid
 from .lyapunov import (
     KINK_WINDOW_MAX,
     KINK_WINDOW_STEPS,
     _curvature_jumps,
     check_derivative,
-    check_thruster_lag,
     check_trajectory,
     mean_step,
     mismatch_samples,
@@ -162,7 +162,7 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None) -> list[
         checks.append(check_trajectory(sim, attrs, design, spec, A_of_theta, grid,
                                        B_of_theta))
     if attrs["thrust_lag"] and ves.thrusters is not None:
-        checks.append(check_thruster_lag(sim, attrs, ves.thrusters.time_constant))
+        checks.append(check_thruster_lag(spec, design, ves, law, model.path, sim, attrs))
     checks.append(check_derivative(sim, v.derivative_rtol, attrs)
                   if spec.simulation.sample_time == 0
                   else check_derivative_sampled(sim, v.derivative_rtol, spec.simulation))

@@ -1,0 +1,215 @@
+"""Thruster lag in the certificate: the largest certified time constant ``T_lag_max``.
+
+The propellers follow ``n_dot = (n_cmd - n)/T`` and deliver ``f = K |n| n`` (docs/theory.md
+sec. 2.3). At an operating shaft speed ``n0 != 0``, ``df/dt = 2 K |n| n_dot`` and
+``f_cmd - f = 2 K |n0| (n_cmd - n) + O(dn^2)`` give ``df/dt = (f_cmd - f)/T`` to first order:
+the same first-order lag on the thrust for every ``n0 != 0`` (``2 K |n0|`` cancels), and
+through the unsaturated allocation (``f_cmd = T^+ tau_cmd``, ``T T^+ = I``) with a common
+``T`` on the generalized force: ``tau_dot = (tau_cmd - tau)/T`` (sec. 6.9).
+
+Two certificates, as for sampled data (:mod:`pfctl.design.sampled`, sec. 10.3/10.4):
+
+- the *velocity-error loop with the lag*, ``z' = A(p) z + B w``, ``w' = (K(p) z - w)/T``
+  (``w`` the applied design input), is affine in ``p`` for fixed ``T``; a common Lyapunov
+  matrix ``X`` at the vertices of the parameter box (an LMI, picos + CVXOPT, rechecked
+  without the solver) certifies it on the whole range and under any variation of ``p``;
+- the *whole loop with the lag*, linearized at the path for each curvature of the path:
+  spectral abscissa below zero is local exponential stability.
+
+``T_lag_max = min(T_vel, T_loc)``, each the end of the first certified interval of time
+constants. No I/O. SI units: time constants [s], decay rates [1/s].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+
+from . import sampled
+from .polytope import sym
+
+LAG_DECAY = 1e-4
+"""Decay rate [1/s] the LMI asks of the common Lyapunov function (rechecked: any positive
+rate certifies)."""
+ZERO_THRUST = 1e-6
+"""``|f0| / f_max`` below which a thruster counts as idle on the path: the thrust curve
+``K |n| n`` is flat at ``n = 0`` and the linearization of sec. 6.9 does not exist."""
+T_LO, T_HI, RTOL = 1e-2, 1e3, 1e-3
+"""Scan range [s] and relative width of the bracket of :func:`t_max`."""
+
+
+def augmented(A, B, K, T: float) -> np.ndarray:
+    """``[[A, B], [K/T, -I/T]]``: the loop ``z' = A z + B w``, ``w' = (K z - w)/T`` in
+    ``(z, w)`` (stacks broadcast; ``A`` (..., n, n), ``B`` (..., n, r), ``K`` (..., r, n))."""
+    A, B, K = (np.asarray(a, float) for a in (A, B, K))
+    n, r = B.shape[-2:]
+    lead = np.broadcast_shapes(A.shape[:-2], B.shape[:-2], K.shape[:-2])
+    out = np.zeros(lead + (n + r, n + r))
+    out[..., :n, :n] = A
+    out[..., :n, n:] = B
+    out[..., n:, :n] = K / T
+    out[..., n:, n:] = -np.eye(r) / T
+    return out
+
+
+def vertex_models(design, vessel) -> sampled.Models:
+    """The scaled ``(A_s, B_s, K_s)`` at the two ends of ``p`` for every ``q`` corner
+    (:func:`pfctl.design.sampled.models` on two points), and at the middle."""
+    return sampled.models(design, vessel, 2)
+
+
+def vertex_matrices(mo: sampled.Models, T: float) -> list[np.ndarray]:
+    """The augmented velocity loops at every vertex (scaled coordinates)."""
+    return [M for A, B, K in mo.lines for M in augmented(A, B, K, T)]
+
+
+def velocity_margin(mo: sampled.Models, T: float, X: np.ndarray) -> float:
+    """Certified decay rate of ``(z, w)^T X (z, w)`` [1/s]: the smallest over the vertices
+    of ``-lambda_max(X^-1/2 (Acl^T X + X Acl) X^-1/2) / 2``. ``Acl`` is affine in ``p``
+    (and in every ``q`` in ``D``), so the vertices bound the whole box; positive: the
+    velocity-error loop with the lag is exponentially stable for any ``p(t)`` in range."""
+    X = sym(np.asarray(X, float))
+    w, U = np.linalg.eigh(X)
+    if not np.all(np.isfinite(w)) or w.min() <= 0:
+        return float("-inf")
+    Xhi = U @ np.diag(1.0 / np.sqrt(w)) @ U.T
+    S = np.stack([Xhi @ (M.T @ X + X @ M) @ Xhi for M in vertex_matrices(mo, T)])
+    return float(np.min(-np.linalg.eigvalsh(sym(S))[:, -1] / 2.0))
+
+
+def center_X(mo: sampled.Models, T: float) -> np.ndarray | None:
+    """Solver-free candidate: ``Acl_c^T X + X Acl_c = -I`` at the middle of the range."""
+    Ac = augmented(*mo.mid, T)
+    if np.linalg.eigvals(Ac).real.max() >= 0:
+        return None
+    return sym(sla.solve_continuous_lyapunov(Ac.T, -np.eye(Ac.shape[0])))
+
+
+def velocity_certificate(mo: sampled.Models, T: float, solver: bool = True):
+    """``(margin, X)``: the best of the LMI's ``X`` (``solver``) and :func:`center_X`,
+    each rechecked by :func:`velocity_margin` [1/s]; ``(-inf, None)`` if neither exists."""
+    cands = []
+    if solver:
+        from .lmi import solve_common_lyapunov
+
+        _, X, _ = solve_common_lyapunov(vertex_matrices(mo, T), LAG_DECAY)
+        if X is not None:
+            cands.append(X)
+    Xc = center_X(mo, T)
+    if Xc is not None:
+        cands.append(Xc)
+    best = (float("-inf"), None)
+    for X in cands:
+        m = velocity_margin(mo, T, X)
+        if m > best[0]:
+            best = (m, X)
+    return best
+
+
+def local_matrix(lin: tuple, T: float) -> np.ndarray:
+    """The whole loop with the lag, linearized at the path: state ``(x, w)``,
+    ``x = (s1, y1, psi_F, nu)``, from :func:`pfctl.design.sampled.local_linearization`'s
+    ``(A_c, B_u, C_u, B_s, C_s)`` with the target speed computed continuously:
+    ``[[A_c + B_s C_s, B_u], [C_u/T, -I/T]]``."""
+    Ac, Bu, Cu, Bs, Cs = lin
+    return augmented(Ac + Bs @ Cs, Bu, Cu, T)
+
+
+def local_abscissa(lins, T: float) -> float:
+    """Largest real part of the eigenvalues of :func:`local_matrix` over the curvatures
+    [1/s] (negative: locally exponentially stable at the path)."""
+    return float(max(np.linalg.eigvals(local_matrix(li, T)).real.max() for li in lins))
+
+
+def operating_thrust(design, vessel, kin, kappas) -> dict:
+    """Thrusts on the path, ``f0 = T^+ tau0`` with ``tau0`` the law's force at the path
+    point of each curvature: the smallest ``|f0| / f_max`` (0: a thruster idles, the
+    linearization does not exist there) and whether ``f0`` is inside the limits."""
+    thr = vessel.thrusters
+    Tp = np.linalg.pinv(thr.T)
+    fr, inside, per = [], True, []
+    beta = float(np.arctan2(kin.v_d, kin.u_d))
+    Vd = float(np.hypot(kin.u_d, kin.v_d))
+    for kappa in np.unique(np.asarray(kappas, float)):
+        x0 = np.array([0.0, 0.0, -beta, kin.u_d, kin.v_d, kappa * Vd])
+        u0 = sampled.local_law(design, vessel, kin, x0, float(kappa))[:3]
+        f0 = Tp @ (vessel.B_u @ u0)
+        ratio = np.abs(f0) / thr.f_max
+        inside = inside and bool(np.all(ratio < 1.0))
+        fr.append(float(ratio.min()))
+        per.append([float(kappa), float(ratio.min()), int(np.argmin(ratio))])
+    return dict(min_fraction=float(min(fr)) if fr else float("nan"), inside=inside,
+                per_curvature=per)
+
+
+def t_max(design, vessel, kin=None, kappas=(), solver: bool = True) -> dict:
+    """Largest certified common time constant [s]: ``velocity`` (LMI, rechecked),
+    ``local`` (spectral abscissa of the whole loop at the path; ``inf`` without ``kin``)
+    and ``T_lag_max``, their minimum."""
+    mo = vertex_models(design, vessel)
+    vel = sampled.first_failure(lambda T: velocity_certificate(mo, T, solver)[0],
+                                T_LO, T_HI, RTOL)
+    loc = float("inf")
+    if kin is not None and len(kappas):
+        lins = sampled.local_models(design, vessel, kin, kappas)
+        loc = sampled.first_failure(lambda T: -local_abscissa(lins, T), T_LO, T_HI, RTOL)
+    return dict(velocity=float(vel), local=float(loc), T_lag_max=float(min(vel, loc)))
+
+
+def unstable_velocity(design, vessel, n_grid: int = 201, T_hi: float = T_HI) -> float:
+    """Smallest ``T`` [s] at which the frozen-``p`` augmented velocity loop has an
+    eigenvalue with non-negative real part somewhere on an ``n_grid``-point ``p`` grid
+    (every ``q`` corner): the loss of stability the certificate is compared with."""
+    mo = sampled.models(design, vessel, n_grid)
+
+    def margin(T):
+        return -max(float(np.linalg.eigvals(augmented(A, B, K, T)).real.max())
+                    for A, B, K in mo.lines)
+
+    return sampled.first_failure(margin, T_LO, T_hi, RTOL)
+
+
+def recheck(design, vessel, T: float, kin=None, kappas=(), X=None) -> dict:
+    """Solver-free recheck at time constant ``T`` [s]: the velocity-loop decay margin with
+    the given ``X`` (the design's) or :func:`center_X`, whichever is larger [1/s], and the
+    whole loop's spectral abscissa at the path [1/s] (``-inf`` without ``kin``)."""
+    mo = vertex_models(design, vessel)
+    m = float("-inf")
+    N = mo.mid[0].shape[-1] + mo.mid[1].shape[-1]
+    for cand in (X, center_X(mo, T)):
+        if cand is not None and np.shape(cand) == (N, N):
+            m = max(m, velocity_margin(mo, T, np.asarray(cand, float)))
+    ab = float("-inf")
+    if kin is not None and len(kappas):
+        ab = local_abscissa(sampled.local_models(design, vessel, kin, kappas), T)
+    return dict(margin_velocity=m, abscissa_local=ab)
+
+
+def summary(design, vessel, kin, kappas, time_constant: float = 0.0) -> dict:
+    """What ``design`` records (``lag_*`` attributes of design.h5) [s, 1/s, -].
+
+    ``T_lag_max`` and its ``_velocity``, ``_local`` parts, ``T_unstable_velocity``, the
+    smallest operating thrust fraction on the path, and at the configured common time
+    constant (> 0) the rechecked margins and the LMI's ``X`` (``lag_X``, scaled
+    coordinates ``(P^1/2 z, N^-1 w)``). ``kin`` None: the velocity loop only.
+    """
+    r = t_max(design, vessel, kin, kappas)
+    out: dict = {"lag_T_max": r["T_lag_max"], "lag_T_max_velocity": r["velocity"],
+                 "lag_T_max_local": r["local"],
+                 "lag_T_unstable_velocity": unstable_velocity(design, vessel)}
+    if kin is not None and len(kappas) and vessel.thrusters is not None:
+        op = operating_thrust(design, vessel, kin, kappas)
+        out["lag_min_thrust_fraction"] = op["min_fraction"]
+        out["lag_path_thrust_inside"] = op["inside"]
+    T = float(time_constant)
+    out["lag_time_constant"] = T
+    if T > 0:
+        mo = vertex_models(design, vessel)
+        m, X = velocity_certificate(mo, T)
+        out["lag_margin_velocity"] = m
+        if X is not None:
+            out["lag_X"] = np.asarray(X, float).tolist()
+        if kin is not None and len(kappas):
+            out["lag_abscissa_local"] = local_abscissa(
+                sampled.local_models(design, vessel, kin, kappas), T)
+    return out
