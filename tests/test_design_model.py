@@ -212,11 +212,11 @@ def test_truth_plant_at_nominal_parameters(tmp_path):
 
 
 @pytest.mark.slow
-def test_thruster_lag_is_named_as_not_certified(tmp_path):
+def test_thruster_lag_is_certified_locally(tmp_path):
     def lag(d):
         d["vessel"]["thruster_time_constant"] = 1.0
     checks, report, _ = _run(tmp_path, "paper_circle", lag)
-    assert checks["thruster lag (not certified)"].status == "bounded"
+    assert checks["thruster lag certificate"].status == "pass"  # tests/test_lag.py
     assert checks["V1 along trajectory"].status == "bounded"
     assert checks["V1 along trajectory"].detail["thrust_lag"] is True
     assert checks["performance"].detail["final_abs_y1"] < 0.01  # it still captures
