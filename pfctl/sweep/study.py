@@ -22,7 +22,8 @@ CAPTURE_LEVEL = 5.0
 
 METRICS = ("final_abs_y1", "rms_y1", "steady_abs_y1", "capture_time", "settling_time_5m",
            "settling_time_1m", "peak_force_over_capacity", "time_saturated", "v1dot_margin",
-           "y1_bound", "y1_linear_bound")
+           "y1_bound", "y1_linear_bound", "tail_abs_y1", "y1_tail_bound",
+           "linear_bound_ratio", "tail_bound_ratio")
 """Numeric result columns: final and RMS |y1| [m]; steady-state |y1|, the largest |y1| in
 the last :data:`STEADY_WINDOW` of the run (all of it if shorter) [m]; capture time, the
 first time |y1| <= :data:`CAPTURE_LEVEL` [s] (the transient, apart from the steady state);
@@ -31,7 +32,13 @@ settling times to 5 m and 1 m, from then on within [s] (NaN: never); peak |tau|/
 samples, ``-max V1dot / max |V1dot|`` [-] (NaN without V1); for a ``bounded`` run the
 ultimate |y1| bounds of verify's "V1 along trajectory" check [m]: ``y1_bound`` the
 rigorous nested-region level ``sqrt(2 V_res)`` and ``y1_linear_bound`` the first-order one
-(docs/theory.md sec. 6.5a; NaN where the check gives none)."""
+(docs/theory.md sec. 6.5a; NaN where the check gives none); ``tail_abs_y1``, the observed
+ultimate |y1|: the largest |y1| over the run's tail, its last quarter (the window the
+first-order bound measures ``d`` on, ``pfctl.verify.linear_bound.TAIL_FRACTION``) [m];
+``y1_tail_bound``, the a posteriori bound on that tail maximum (sec. 6.5a: the exact input
+of the linearized loop evaluated on the samples, sound up to their sampling) [m]; and the
+ratios ``linear_bound_ratio = y1_linear_bound / tail_abs_y1`` and ``tail_bound_ratio =
+y1_tail_bound / tail_abs_y1`` [-] (1 is tight; below 1 the bound is violated)."""
 
 RESULT_COLUMNS = ("status", "reason", *METRICS, "v1_check", "verify_status", "t_end",
                   "nfev")

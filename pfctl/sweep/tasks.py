@@ -77,6 +77,24 @@ def capture_time(t, y1, level: float = CAPTURE_LEVEL) -> float | None:
     return float(np.asarray(t, float)[inside[0]]) if inside.size else None
 
 
+def tail_ratios(t, y1, bounds: dict) -> dict:
+    """``tail_abs_y1``, the largest ``|y1|`` [m] over the run's last quarter (the window of
+    the first-order bound, docs/theory.md sec. 6.5a), and each bound over it [-]."""
+    from ..verify.linear_bound import TAIL_FRACTION
+
+    t = np.asarray(t, float)
+    if t.size == 0:
+        return dict(tail_abs_y1=None, linear_bound_ratio=None, tail_bound_ratio=None)
+    obs = float(np.max(np.abs(np.asarray(y1, float))[t >= t[-1] - TAIL_FRACTION
+                                                      * (t[-1] - t[0])]))
+
+    def ratio(b):
+        return None if b is None or obs <= 0 else float(b / obs)
+
+    return dict(tail_abs_y1=obs, linear_bound_ratio=ratio(bounds.get("y1_linear_bound")),
+                tail_bound_ratio=ratio(bounds.get("y1_tail_bound")))
+
+
 def scenario_metrics(spec: Spec, design, traj, design_checks) -> dict:
     """The result columns of one simulated scenario, from :func:`verify_run`.
 
@@ -99,7 +117,9 @@ def scenario_metrics(spec: Spec, design, traj, design_checks) -> dict:
     vd = v1.detail if v1 is not None and isinstance(v1.detail, dict) else {}
     bounds = {k: (float(vd[src]) if vd.get(src) is not None else None)
               for k, src in (("y1_bound", "y1_ultimate_bound"),
-                             ("y1_linear_bound", "y1_linear_bound"))}
+                             ("y1_linear_bound", "y1_linear_bound"),
+                             ("y1_tail_bound", "y1_tail_bound"))}
+    bounds.update(tail_ratios(data["t"], y1, bounds))
     margin = None
     if V1dot.size and np.all(np.isfinite(V1dot)):
         scale = float(np.max(np.abs(V1dot)))

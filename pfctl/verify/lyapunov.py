@@ -35,6 +35,12 @@ import math
 import numpy as np
 
 from .checks import BOUNDED, FAIL, PASS, Check
+from .linear_bound import (  # noqa: F401 (re-exported: the first-order bound moved)
+    TAIL_FRACTION,
+    error_jacobian,
+    linear_ultimate_bound,
+    peak_gains,
+)
 
 
 @functools.lru_cache(maxsize=4)
@@ -123,124 +129,6 @@ def mismatch_vectors(spec, sim: dict, p_range) -> np.ndarray:
     Dp = ves.D(np.clip(nu[:, 0], *p_range))
     a_model = (tau_cmd - np.einsum("nij,nj->ni", Dp, nu)) @ ves.Minv.T
     return a_true - a_model
-
-
-def error_jacobian(loop, s0: float, h=None):
-    """Linearization of the closed loop's error dynamics at the path, target at ``s0``.
-
-    State ``xi = (s1, y1, psi_F, u, v, r)``, equilibrium ``(0, 0, -beta_d, phi)`` (on a
-    segment of constant curvature the error dynamics are autonomous). Inputs: an
-    acceleration disturbance ``d`` added to ``nu_dot`` (3) and a current in the path frame
-    added to ``(s1_dot, y1_dot)`` (2). Central differences of the loop's own ``evaluate``
-    and ``error_rates`` (the nominal model, ideal actuators). Returns ``(A, B, xi0)``.
-    """
-    path = loop.path
-    pc, psic = np.asarray(path.point(s0), float), float(path.heading(s0))
-    kin = loop.controller.kin
-    beta = float(np.arctan2(kin.v_d, kin.u_d))
-    kappa = float(path.curvature(s0))
-    xi0 = np.array([0.0, 0.0, -beta, kin.u_d, kin.v_d, kappa * np.hypot(kin.u_d, kin.v_d)])
-    c, sn = np.cos(psic), np.sin(psic)
-
-    def f(xi, w):
-        X = np.zeros(loop.n_states)
-        X[0:2] = pc + np.array([c * xi[0] - sn * xi[1], sn * xi[0] + c * xi[1]])
-        X[2] = psic + xi[2]
-        X[3:6] = xi[3:6]
-        X[6] = s0
-        sig = loop.evaluate(0.0, X)
-        vc = w[3:5]
-        sig["eta_dot"] = sig["eta_dot"] + np.array([c * vc[0] - sn * vc[1],
-                                                    sn * vc[0] + c * vc[1], 0.0])
-        r = loop.error_rates(sig)
-        return np.concatenate([r, sig["nu_dot"] + w[:3]])
-
-    h = np.array([1e-2, 1e-2, 1e-5, 1e-4, 1e-4, 1e-6]) if h is None else h
-    w0 = np.zeros(5)
-    A = np.column_stack([(f(xi0 + hk * e, w0) - f(xi0 - hk * e, w0)) / (2 * hk)
-                         for hk, e in zip(h, np.eye(6))])
-    B = np.column_stack([(f(xi0, 1e-4 * e) - f(xi0, -1e-4 * e)) / 2e-4 for e in np.eye(5)])
-    return A, B, xi0
-
-
-def peak_gains(A, B, groups, row: int = 1) -> np.ndarray:
-    """``int_0^inf |e_row^T exp(A t) B_g| dt`` per group ``g`` of input columns (2-norm
-    within a group): the peak-to-peak (L1) gain of a stable linear system,
-    ``sup |y| <= sum_g gain_g sup |w_g|``, tight for a constant input whenever the impulse
-    response keeps its sign; inf if ``A`` is not Hurwitz."""
-    from scipy.linalg import expm
-
-    ev = np.linalg.eigvals(A)
-    if ev.real.max() >= 0:
-        return np.full(B.shape[1], np.inf)
-    T = 30.0 / -ev.real.max()
-    n = 8000  # a multiple of the block length below
-    dt = T / n
-    E = expm(A * dt)
-    # vals[i] = e_row^T E^i B, in blocks of m: (e_row^T E^(m b)) (E^k B), so that the
-    # sequential products are m + n/m small ones instead of n.
-    m = 80
-    EkB = np.empty((m,) + B.shape)
-    EkB[0] = B
-    for k in range(1, m):
-        EkB[k] = E @ EkB[k - 1]
-    Em = np.linalg.matrix_power(E, m)
-    rows = np.empty((n // m + 1, A.shape[0]))
-    rows[0] = np.eye(A.shape[0])[row]
-    for b in range(1, len(rows)):
-        rows[b] = rows[b - 1] @ Em
-    vals = np.einsum("bi,kij->bkj", rows[:-1], EkB).reshape(-1, B.shape[1])
-    vals = np.vstack([vals, rows[-1] @ B])
-    a = np.column_stack([np.linalg.norm(vals[:, g], axis=1) for g in groups])
-    return dt * (a[1:-1].sum(axis=0) + 0.5 * (a[0] + a[-1]))
-
-
-TAIL_FRACTION = 0.25
-"""The last quarter of a run is its "tail": the steady regime the first-order bound is fed
-with (the disturbance measured there)."""
-
-
-def linear_ultimate_bound(spec, design, sim: dict, d: np.ndarray, ok: np.ndarray) -> dict:
-    """First-order (linearized) ultimate bound on ``|y1|`` (docs/theory.md sec. 6.5a).
-
-    On each segment curvature met by the run, the error dynamics of the nominal closed
-    loop are linearized at the path (:func:`error_jacobian`); with the peak-to-peak gains
-    ``g_j`` of :func:`peak_gains`, ``limsup |y1| <= sum_j g_j max|d_j| + g_c |V_c|``, with
-    ``d`` the acceleration mismatch measured on the run's tail (last quarter, unsaturated
-    samples) and ``V_c`` the current. Valid to first order in the errors; a posteriori in
-    ``d``. Returns the bound [m], the gains and the tail maxima.
-    """
-    from ..closedloop import ClosedLoop
-    from ..control import Controller
-    from ..guidance import KinematicLaw
-    from ..paths import from_spec as path_from_spec
-    from ..vessel import from_spec as vessel_from_spec
-
-    ves = vessel_from_spec(spec.vessel)
-    path = path_from_spec(spec.path)
-    p_min, p_max = design.p_range
-    ctrl = Controller(law=spec.simulation.law, kin=KinematicLaw.from_spec(spec.guidance),
-                      vessel=ves, W_ends=design.W_ends(), P=design.P, Kz=design.Kz_law,
-                      mu=float(design.attrs["mu"]), p_min=p_min, p_max=p_max)
-    loop = ClosedLoop(controller=ctrl, path=path, vessel=ves, truth=None, allocator=None,
-                      limit=False)
-    t = np.asarray(sim["t"], float)
-    tail = ok & (t >= t[-1] - TAIL_FRACTION * (t[-1] - t[0]))
-    if not tail.any():
-        return {"y1_linear_bound": float("inf")}
-    d_tail = np.abs(d[tail]).max(axis=0)
-    cur = float(spec.simulation.plant.current.speed)
-    kap = np.asarray(sim.get("kappa", path.curvature(sim["s"])), float)
-    s_all = np.asarray(sim["s"], float)
-    _, first = np.unique(np.round(kap, 12), return_index=True)
-    bound, gains = 0.0, []
-    for i in first:
-        A, B, _ = error_jacobian(loop, float(s_all[i]))
-        g = peak_gains(A, B, [[0], [1], [2], [3, 4]])
-        gains.append(g.tolist())
-        bound = max(bound, float(g[:3] @ d_tail + g[3] * cur))
-    return {"y1_linear_bound": bound, "linear_peak_gains": gains,
-            "tail_mismatch_max": d_tail.tolist(), "tail_start": float(t[tail][0])}
 
 
 MAX_EXCLUDED = 0.5
