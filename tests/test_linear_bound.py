@@ -1,0 +1,120 @@
+"""The first-order and the a posteriori tail bounds on |y1| (pfctl/verify/linear_bound.py,
+docs/theory.md sec. 6.5a), against runs: a bound below the observed tail maximum fails."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pfctl.sweep.tasks import tail_ratios
+from pfctl.verify.linear_bound import TAIL_FRACTION, error_flow, error_jacobian
+
+pytestmark = pytest.mark.slow
+
+
+def _run(tmp_path, plant):
+    from pfctl import workflows
+
+    root = Path(__file__).resolve().parents[1] / "configs"
+    d = yaml.safe_load((root / "paper_circle.yaml").read_text())
+    d["simulation"].update(rtol=1e-8, atol=1e-10, plant=plant)
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(yaml.safe_dump(d))
+    run = tmp_path / "run"
+    workflows.run_design(cfg, run)
+    workflows.run_simulation(run, plot=False)
+    checks, _ = workflows.run_verify(run)
+    return {c.name: c for c in checks}, run
+
+
+def _tail_max(run):
+    import h5py
+
+    with h5py.File(run / "sim.h5") as f:
+        t, y1 = f["sim"]["t"][:], np.abs(f["sim"]["errors"][:, 1])
+    return float(y1[t >= t[-1] - TAIL_FRACTION * (t[-1] - t[0])].max()), t, y1
+
+
+# S2 and S4 of docs/theory.md sec. 6.5a: inertia and damping errors with a current
+SCENARIOS = [
+    {"model": "truth", "M_scale": [1.2, 1.2, 1.2], "D_scale": [0.8, 0.8, 0.8],
+     "current": {"speed": 0.3, "direction_deg": 90.0}},
+    {"model": "truth", "M_scale": [1.2, 0.8, 1.0], "D_scale": [0.9, 1.1, 1.2],
+     "current": {"speed": 0.3, "direction_deg": 0.0}},
+]
+
+
+@pytest.mark.parametrize("plant", SCENARIOS)
+def test_tail_bound_holds_and_is_within_3x(tmp_path, plant):
+    checks, run = _run(tmp_path, plant)
+    chk = checks["V1 along trajectory"]
+    assert chk.status == "bounded"  # V_res decides the status
+    det = chk.detail
+    observed, t, y1 = _tail_max(run)
+    assert det["tail_abs_y1"] == pytest.approx(observed, rel=1e-12)
+    assert observed <= det["y1_tail_bound"] <= 3 * observed
+    assert det["y1_tail_bound"] == pytest.approx(det["y1_tail_transient"]
+                                                 + det["y1_tail_forced"], rel=1e-12)
+    assert det["y1_ultimate_bound"] > det["y1_tail_bound"]  # the sound V_res is looser
+    r = tail_ratios(t, y1, {"y1_linear_bound": det["y1_linear_bound"],
+                            "y1_tail_bound": det["y1_tail_bound"]})
+    assert r["tail_abs_y1"] == pytest.approx(observed)
+    assert r["tail_bound_ratio"] == pytest.approx(det["y1_tail_bound"] / observed)
+
+
+def test_the_linear_model_input_is_the_runs_own_rate(circle_design):
+    """w = xi_dot - A delta: with the exact rate of the nominal loop, the linear model plus
+    w reproduces it; the remainder f(xi) - A delta is second order (a factor 4 for twice
+    the offset), and a wrong rate (d dropped for an error plant) is seen as a different w."""
+    from pfctl.io.hdf5 import read_design
+    from pfctl.io.yamlspec import load_spec
+    from pfctl.simulate import build_loop
+
+    from conftest import CIRCLE
+
+    design, _ = read_design(circle_design / "design.h5")
+    spec, _ = load_spec(CIRCLE)
+    loop = build_loop(spec, design)
+    A, _, xi0 = error_jacobian(loop, 10.0)
+    f = error_flow(loop, 10.0)
+    rng = np.random.default_rng(3)
+    e = rng.normal(size=6) * np.array([1.0, 1.0, 1e-2, 1e-2, 1e-2, 1e-4])
+    r1 = f(xi0 + e, np.zeros((1, 5)))[0] - A @ e
+    r2 = f(xi0 + 2 * e, np.zeros((1, 5)))[0] - A @ (2 * e)
+    big = np.abs(r1) > 1e-9 * np.abs(A @ e).max()
+    # second order: 4 in the kinematic rows; the nu_dot rows carry delta'', which jumps at
+    # y1 = 0 (sec. 4.1), so higher-order terms show there: still far from a first-order 2
+    ratio = r2[big] / r1[big]
+    assert np.all(np.abs(ratio[:3] - 4) < 0.05) and np.all((ratio > 2.8) & (ratio < 5.5))
+    # equilibrium: no rate at the path
+    assert np.abs(f(xi0, np.zeros((1, 5)))).max() < 1e-9
+
+
+def test_dropping_the_measured_input_breaks_the_bound(tmp_path):
+    """Mutation: the same bound fed without the measured d (an error plant treated as the
+    model) falls below what the run shows."""
+    from pfctl.io.hdf5 import read_design, read_sim
+    from pfctl.io.yamlspec import load_spec
+    from pfctl.simulate import build_loop
+    from pfctl.verify.linear_bound import tail_bound
+    from pfctl.vessel import from_spec
+
+    checks, run = _run(tmp_path, {"model": "truth", "M_scale": [1.2, 1.2, 1.2],
+                                  "D_scale": [0.8, 0.8, 0.8]})
+    det = checks["V1 along trajectory"].detail
+    observed, t, _ = _tail_max(run)
+    assert observed <= det["y1_tail_bound"]
+    design, _ = read_design(run / "design.h5")
+    spec, _ = load_spec(tmp_path / "c.yaml")
+    traj = read_sim(run / "sim.h5")
+    ves = from_spec(spec.vessel)
+    loop = build_loop(spec.model_copy(update={"simulation": spec.simulation.model_copy(
+        update={"plant": spec.simulation.plant.model_copy(update={"model": "nominal"})})}),
+        design)
+    tail = t >= t[-1] - TAIL_FRACTION * (t[-1] - t[0])
+    zero = tail_bound(loop, spec, traj.data, np.zeros((len(t), 3)), tail, ves,
+                      design.p_range)
+    assert zero["y1_tail_bound"] < observed
