@@ -21,8 +21,10 @@
 #   4.36e-3). configs/paper_circle_10hz.yaml runs it at 10 Hz with 0.1 s of delay.
 vessel:
   model: supply
-  # Ideal thrusters: the certificate (docs/theory.md sec. 6.9) does not cover the 1 s thrust
-  # lag of the real vessel (the default); verify names it as uncovered when it is on.
+  # Ideal thrusters. The thruster-lag certificate (docs/theory.md sec. 6.9) holds for a
+  # common shaft-speed time constant up to T_lag_max = 23.28 s (whole loop at the path; the
+  # velocity loop alone 43.03 s), so the real vessel's 1 s (the supply default) is certified
+  # locally, near the path; away from it verify checks a lagged run as bounded.
   thruster_time_constant: 0.0
 path:
   type: circle
