@@ -7,8 +7,8 @@
 # (margins 4.30e-3, 4.28e-3).
 vessel:
   model: supply
-  # Ideal thrusters: the certificate (docs/theory.md sec. 6.9) does not cover the 1 s thrust
-  # lag of the real vessel (the default); verify names it as uncovered when it is on.
+  # Ideal thrusters. The lag certificate (docs/theory.md sec. 6.9) does not cover this path:
+  # the tunnel thrusters idle on its straight lines (K |n| n is flat at n = 0); verify names it.
   thruster_time_constant: 0.0
 path:
   type: lawnmower

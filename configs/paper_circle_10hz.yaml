@@ -11,8 +11,8 @@
 #   pfctl simulate results/circle10 --no-plot && pfctl verify results/circle10
 vessel:
   model: supply
-  # Ideal thrusters: the certificate (docs/theory.md sec. 6.9) does not cover the 1 s thrust
-  # lag of the real vessel (the default); verify names it as uncovered when it is on.
+  # Ideal thrusters: the lag certificate (docs/theory.md sec. 6.9, T_lag_max = 23.28 s) is
+  # for the continuous law, not combined with the hold here.
   thruster_time_constant: 0.0
 path:
   type: circle

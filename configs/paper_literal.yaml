@@ -8,8 +8,8 @@
 # loop's T_max is recorded (13.2 s without delay, 3.65 s with one sample of delay).
 vessel:
   model: supply
-  # Ideal thrusters: the certificate (docs/theory.md sec. 6.9) does not cover the 1 s thrust
-  # lag of the real vessel (the default); verify names it as uncovered when it is on.
+  # Ideal thrusters (the lag certificate of docs/theory.md sec. 6.9 is for the feedforward
+  # law; verify names a lag here as uncovered).
   thruster_time_constant: 0.0
 path:
   type: circle

@@ -4,8 +4,8 @@
 # 3.48 s with one sample of delay; 10 Hz certified both ways (margins 4.39e-3, 4.37e-3).
 vessel:
   model: supply
-  # Ideal thrusters: the certificate (docs/theory.md sec. 6.9) does not cover the 1 s thrust
-  # lag of the real vessel (the default); verify names it as uncovered when it is on.
+  # Ideal thrusters. The lag certificate (docs/theory.md sec. 6.9) does not cover this path:
+  # the tunnel thrusters idle on a straight line (K |n| n is flat at n = 0); verify names it.
   thruster_time_constant: 0.0
 path:
   type: straight

@@ -23,8 +23,8 @@
 # bound (sec. 10.5).
 vessel:
   model: supply
-  # Ideal thrusters: the certificate (docs/theory.md sec. 6.9) does not cover the 1 s thrust
-  # lag of the real vessel (the default); verify names it as uncovered when it is on.
+  # Ideal thrusters. The lag certificate (docs/theory.md sec. 6.9) holds up to a common time
+  # constant T_lag_max = 22.69 s (q corners), locally near the path; 1 s is covered.
   thruster_time_constant: 0.0
   uncertainty:
     - name: surge_added_mass          # +-30 % of a11
