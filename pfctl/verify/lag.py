@@ -33,7 +33,8 @@ def check_thruster_lag(spec, design, ves, law, path, sim: dict, sim_attrs: dict)
 
     ``fail`` ("refused") for ``T > T_lag_max`` or a failed recheck; ``bounded`` and named
     "not certified" where the certificate does not apply: unequal time constants, another
-    law or controller (no whole-loop linearization), a thruster idle on the path (the
+    law or controller (no whole-loop linearization), a sampled-data run (not combined with
+    the hold), a thruster idle on the path (the
     thrust curve ``K |n| n`` is flat at ``n = 0``: no linearization) or saturated there.
     """
     tc = np.asarray(ves.thrusters.time_constant, float)
@@ -54,6 +55,9 @@ def check_thruster_lag(spec, design, ves, law, path, sim: dict, sim_attrs: dict)
         return uncovered("unequal time constants (the certificate is for a common one)")
     if not whole:
         return uncovered("the whole-loop linearization is of the feedforward Kaminer law")
+    if s_sim.sample_time > 0:
+        return uncovered("a sampled-data run: the lag certificate is for the continuous law "
+                         "and is not combined with the hold")
     op = lag.operating_thrust(design, ves, law, path.k)
     detail["min_thrust_fraction_on_path"] = op["min_fraction"]
     detail["thrust_on_path"] = op["per_curvature"]
