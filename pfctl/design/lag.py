@@ -79,7 +79,8 @@ def velocity_margin(mo: sampled.Models, T: float, X: np.ndarray) -> float:
 
 def center_X(mo: sampled.Models, T: float) -> np.ndarray | None:
     """Solver-free candidate: ``Acl_c^T X + X Acl_c = -I`` at the middle of the range."""
-    Ac = augmented(*mo.mid, T)
+    Am, Bm, Km = mo.mid
+    Ac = augmented(Am, Bm, Km, T)
     if np.linalg.eigvals(Ac).real.max() >= 0:
         return None
     return sym(sla.solve_continuous_lyapunov(Ac.T, -np.eye(Ac.shape[0])))

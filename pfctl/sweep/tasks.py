@@ -115,7 +115,8 @@ def scenario_metrics(spec: Spec, design, traj, design_checks) -> dict:
     ok = ~np.asarray(data["saturated"], bool)
     V1dot = np.asarray(data["V1dot"], float)[ok]
     vd = v1.detail if v1 is not None and isinstance(v1.detail, dict) else {}
-    bounds = {k: (float(vd[src]) if vd.get(src) is not None else None)
+    bounds: dict[str, float | None] = {
+        k: (float(vd[src]) if vd.get(src) is not None else None)
               for k, src in (("y1_bound", "y1_ultimate_bound"),
                              ("y1_linear_bound", "y1_linear_bound"),
                              ("y1_tail_bound", "y1_tail_bound"))}
