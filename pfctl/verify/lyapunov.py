@@ -303,6 +303,8 @@ def check_trajectory(sim: dict, sim_attrs: dict, design, spec, A_of_theta, grid,
                  f"{len(regions)} nested regions)"
                  + (f"; first order: |y1| <= {lin['y1_linear_bound']:.3g} m"
                     if "y1_linear_bound" in lin else "")
+                 + (f"; a posteriori on the tail: max |y1| <= {lin['y1_tail_bound']:.3g} m "
+                    f"(observed {lin['tail_abs_y1']:.3g} m)" if "y1_tail_bound" in lin else "")
                  + ("; thruster lag: V1 is not a Lyapunov function of the lagged loop, its "
                     "force error M^-1 (tau - tau_cmd) is in d, measured on the run (local "
                     "certificate: 'thruster lag certificate')" if lag else ""))
