@@ -142,21 +142,22 @@ def linear_ultimate_bound(spec, design, sim: dict, d: np.ndarray, ok: np.ndarray
     kap = np.asarray(sim.get("kappa", path.curvature(sim["s"])), float)
     s_all = np.asarray(sim["s"], float)
     _, first = np.unique(np.round(kap, 12), return_index=True)
-    bound, gains = 0.0, []
+    bound, gains, jac = 0.0, [], {}
     for i in first:
-        A, B, _ = error_jacobian(loop, float(s_all[i]))
+        A, B, xi0 = error_jacobian(loop, float(s_all[i]))
+        jac[float(np.round(kap[i], 12))] = (A, xi0)
         g = peak_gains(A, B, [[0], [1], [2], [3, 4]])
         gains.append(g.tolist())
         bound = max(bound, float(g[:3] @ d_tail + g[3] * cur))
     out = {"y1_linear_bound": bound, "linear_peak_gains": gains,
            "tail_mismatch_max": d_tail.tolist(), "tail_start": float(t[tail][0])}
     whole_tail = t >= t[-1] - TAIL_FRACTION * (t[-1] - t[0])
-    out.update(tail_bound(loop, spec, sim, d, whole_tail, ves, design.p_range))
+    out.update(tail_bound(loop, spec, sim, d, whole_tail, ves, design.p_range, jac))
     return out
 
 
 def tail_bound(loop, spec, sim: dict, d: np.ndarray, tail: np.ndarray, ves,
-               p_range) -> dict:
+               p_range, jacobians: dict | None = None) -> dict:
     """A posteriori bound on the largest ``|y1|`` of the run's tail (docs/theory.md
     sec. 6.5a), sound up to the sampling of the inputs.
 
@@ -172,7 +173,8 @@ def tail_bound(loop, spec, sim: dict, d: np.ndarray, tail: np.ndarray, ves,
     ``g_j`` the L1 gains of :func:`peak_gains` per state channel. ``w`` splits into the
     nonlinear remainder ``f(xi) - A delta`` of the nominal loop and the external part
     (``d``, current); both are evaluated on the samples, hence a posteriori. Needs a tail
-    on one curvature; else ``{}``.
+    on one curvature; else ``{}``. ``jacobians``: ``{kappa: (A, xi0)}`` already computed
+    (:func:`error_jacobian` at that curvature).
     """
     from scipy.linalg import expm
 
@@ -183,7 +185,8 @@ def tail_bound(loop, spec, sim: dict, d: np.ndarray, tail: np.ndarray, ves,
     if idx.size < 2 or np.unique(kap).size != 1:
         return {}
     s0 = float(s[0])
-    A, _, xi0 = error_jacobian(loop, s0)
+    known = (jacobians or {}).get(float(kap[0]))
+    A, xi0 = known if known is not None else error_jacobian(loop, s0)[::2]
     ev = np.linalg.eigvals(A)
     if ev.real.max() >= 0:
         return {}
@@ -209,12 +212,19 @@ def tail_bound(loop, spec, sim: dict, d: np.ndarray, tail: np.ndarray, ves,
     g = peak_gains(A, np.eye(6), [[j] for j in range(6)])
     forced = float(g @ np.abs(w).max(axis=0))
     t = np.asarray(sim["t"], float)[idx]
-    n = 2000
+    # transient: max over 2001 times of |e_y1^T e^{A s} delta(t0)|, by blocks of powers
+    n, m = 2000, 50
     E = expm(A * ((t[-1] - t[0]) / n))
-    x, trans = delta[0].copy(), abs(delta[0, 1])
-    for _ in range(n):
-        x = E @ x
-        trans = max(trans, abs(x[1]))
+    Ek = np.empty((m, 6))  # E^k delta0, k < m
+    Ek[0] = delta[0]
+    for k in range(1, m):
+        Ek[k] = E @ Ek[k - 1]
+    Em = np.linalg.matrix_power(E, m)
+    y = np.empty((n // m + 1, 6))  # e_y1^T E^(m b)
+    y[0] = np.eye(6)[1]
+    for b in range(1, len(y)):
+        y[b] = y[b - 1] @ Em
+    trans = float(max(np.abs(y[:-1] @ Ek.T).max(), abs(y[-1] @ delta[0])))
     observed = float(np.abs(err[:, 1]).max())
     return {"y1_tail_bound": float(trans + forced), "y1_tail_transient": float(trans),
             "y1_tail_forced": forced, "tail_abs_y1": observed,
