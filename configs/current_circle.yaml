@@ -32,6 +32,10 @@ design:
   # ultimate bound of sec. 9.6 instead (bounded).
   current_rate_max: 0.0
   observer: {bandwidth: 0.05, zeta: 1.0}
+  # Integral action of the velocity loop (sec. 9.11): a body-frame force-bias observer,
+  # both poles at -0.2 1/s (30x the yaw rate on the circle, 2/300 rad/s); the law
+  # subtracts the estimate, saturated per axis below 1.2 x 0.3 of the force capacity.
+  bias_observer: {enabled: true, bandwidth: 0.2, zeta: 1.0, force_max: 0.3}
 simulation:
   law: feedforward_current
   t_final: 400.0

@@ -6,7 +6,8 @@
 # any direction, 900 s, so that the last 300 s are at steady state.
 # The variants axis `controller` crosses the three controllers with the same samples (the
 # Monte Carlo draws do not depend on the axes). Each variant is a set of spec overrides:
-#   compensating  simulation.law: feedforward_current (needs that law in the build)
+#   compensating  simulation.law: feedforward_current with its force-bias observer (integral
+#                 action of the velocity loop, docs/theory.md sec. 9.11; bandwidth 0.2 1/s)
 #   ilos_pid      simulation.controller: ilos_pid
 #   feedforward   simulation.law: feedforward (today's law)
 # The table has the steady-state |y1| (max over the last 300 s) and the capture time
@@ -20,7 +21,7 @@ set:
   simulation.t_final: 900.0
 variants:
   controller:
-    compensating: {simulation.law: feedforward_current}
+    compensating: {simulation.law: feedforward_current, design.bias_observer.enabled: true}
     ilos_pid: {simulation.controller: ilos_pid}
     feedforward: {simulation.law: feedforward}
 compare: controller

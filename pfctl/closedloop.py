@@ -185,10 +185,11 @@ class ClosedLoop:
 
     @property
     def ix_obs(self) -> slice:
-        """Slice of the current observer's states ``[q_hat_x, q_hat_y, V_hat_x, V_hat_y]``
-        (empty without the current law)."""
+        """Slice of the current law's observer states ``[q_hat_x, q_hat_y, V_hat_x,
+        V_hat_y]`` and its bias observer's ``[nu_hat (3), f_hat (3)]`` (empty without the
+        current law; :data:`pfctl.current.STATE_NAMES`)."""
         i = self.ix_xi.stop
-        return slice(i, i + (4 if self.current_law is not None else 0))
+        return slice(i, i + (10 if self.current_law is not None else 0))
 
     @property
     def ix_turn(self) -> slice:
@@ -225,8 +226,9 @@ class ClosedLoop:
         X[..., IX_ETA] = eta0
         X[..., IX_NU] = nu0
         X[..., IX_S] = self.path.closest(eta0[..., :2])
-        if self.current_law is not None:  # q_hat = q, V_hat = 0
+        if self.current_law is not None:  # q_hat = q, V_hat = 0, nu_hat = nu, f_hat = 0
             X[..., self.ix_obs.start:self.ix_obs.start + 2] = eta0[..., :2]
+            X[..., self.ix_obs.start + 4:self.ix_obs.start + 7] = nu0
         if self.current_turn != 0:
             cur = self.rows.current
             X[..., self.ix_turn.start] = np.arctan2(cur[:, 1], cur[:, 0])
@@ -308,7 +310,8 @@ class ClosedLoop:
         if self.baseline is None and self.current_law is not None:
             ob = X[:, self.ix_obs]
             sig = current_mod.command(self.controller, self.current_law, eta, nu, s,
-                                      ob[:, :2], ob[:, 2:], self.path, grad=False, k0=k0)
+                                      ob[:, :2], ob[:, 2:4], self.path, grad=False, k0=k0,
+                                      nu_hat=ob[:, 4:7], f_hat=ob[:, 7:10])
         elif self.baseline is None:
             sig = self.controller.command(eta, nu, s, self.path, k0)
         else:
@@ -453,15 +456,23 @@ class ClosedLoop:
     def current_signals(self, sig, X, V1, V1dot) -> dict:
         """The current law's recorded signals at states ``X`` (k, n_states): ``q_hat``,
         ``Vc_hat`` (the observer), ``Vc_used`` (the saturated estimate the law uses),
-        ``Vc`` (the true current), ``V_T = V1 + beta W_o`` [m^2] and its exact rate
-        ``V_T_dot`` [m^2/s] (docs/theory.md sec. 9.5)."""
+        ``Vc`` (the true current), ``V_T = V1 + beta W_o + beta_b W_b`` [m^2] and its exact
+        rate ``V_T_dot`` [m^2/s] (docs/theory.md secs. 9.5, 9.11; ``W_b`` with the nominal
+        model's bias ``f = 0``)."""
         law = self.current_law
         ob = X[:, self.ix_obs]
         rate = sig["state_dot"][:, 1:]
         W, Wd = current_mod.observer_energy(law.observer, X[:, :2], ob[:, :2],
-                                            sig["current"], ob[:, 2:], sig["eta_dot"][:, :2],
-                                            rate[:, :2], sig["current_dot"], rate[:, 2:])
-        return dict(q_hat=ob[:, :2], Vc_hat=ob[:, 2:], Vc_used=sig["Vu"], Vc=sig["current"],
+                                            sig["current"], ob[:, 2:4], sig["eta_dot"][:, :2],
+                                            rate[:, :2], sig["current_dot"], rate[:, 2:4])
+        if law.bias is not None and law.beta_b > 0:
+            bo, ves = law.bias, self.controller.vessel
+            e, g = bo.error(ves, X[:, 3:6], ob[:, 4:7], ob[:, 7:10])
+            e_dot = sig["nu_dot"] - rate[:, 4:7]
+            g_dot = -np.einsum("ij,kj->ki", ves.Minv, rate[:, 7:10])
+            Wb, Wbd = bo.energy(e, g, e_dot, g_dot)
+            W, Wd = W + law.beta_b / law.beta * Wb, Wd + law.beta_b / law.beta * Wbd
+        return dict(q_hat=ob[:, :2], Vc_hat=ob[:, 2:4], Vc_used=sig["Vu"], Vc=sig["current"],
                     V_T=V1 + law.beta * W, V_T_dot=V1dot + law.beta * Wd)
 
     # ---- events --------------------------------------------------------------------

@@ -36,11 +36,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from . import ad
+from . import bias as bias_mod
 from .control import Controller
 from .guidance import KinematicLaw, path_errors
 
-STATE_NAMES = ("s", "q_hat_x", "q_hat_y", "Vc_hat_x", "Vc_hat_y")
-"""Controller-state layout ``[s, q_hat, V_hat]`` [m, m, m, m/s, m/s]."""
+STATE_NAMES = ("s", "q_hat_x", "q_hat_y", "Vc_hat_x", "Vc_hat_y", *bias_mod.STATE_NAMES)
+"""Controller-state layout ``[s, q_hat, V_hat, nu_hat, f_hat]`` [m, m, m, m/s, m/s, m/s,
+m/s, rad/s, N, N, N m] (the bias observer's states: :mod:`pfctl.bias`)."""
 
 
 def _tanh(x):
@@ -131,6 +133,12 @@ class CurrentLaw:
     beta: float = float("nan")
     """Weight of the observer term in the recorded ``V_T = V1 + beta W_o`` [m^2 s]
     (:func:`from_spec`: ``2 beta_min``); NaN: not computed."""
+    bias: bias_mod.BiasObserver | None = None
+    """The force-bias observer (integral action, docs/theory.md sec. 9.11); None: none
+    (its states, if carried, are frozen and ``f_hat = 0``)."""
+    beta_b: float = 0.0
+    """Weight of the bias observer's term ``beta_b W_b`` in ``V_T`` [m^2 s^3]
+    (:func:`from_spec`: ``2 beta_b_min``)."""
 
     def frame(self, psi_c, Vx, Vy):
         """``(c_s, c_y) = R(psi_c)^T V`` [m/s]."""
@@ -199,7 +207,7 @@ class CurrentLaw:
 
 
 def command(ctrl: Controller, law: CurrentLaw, eta, nu, s, q_hat, V_hat, path,
-            grad: bool = True, k0=None) -> dict:
+            grad: bool = True, k0=None, nu_hat=None, f_hat=None) -> dict:
     """Commanded input and every signal of the current-compensating feedforward law.
 
     ``eta``, ``nu`` (..., 3); ``s`` (...); ``q_hat``, ``V_hat`` (..., 2).
@@ -211,6 +219,11 @@ def command(ctrl: Controller, law: CurrentLaw, eta, nu, s, q_hat, V_hat, path,
     ``psi_f``, ``psi_c``, ``kappa``, ``dkappa``, ``K``. ``grad=False`` skips ``grad`` (two
     dual passes), which only :func:`V1_rate` needs: the right-hand side does not. ``k0``:
     the run's heading branch (:func:`pfctl.guidance.path_errors`; None: wrapped).
+
+    Bias observer (sec. 9.11): ``nu_hat``, ``f_hat`` (..., 3) its states (None: ``nu``
+    and 0); the law subtracts ``f_u = S(f_hat)`` from ``tau_cmd`` when ``law.bias`` is set
+    and enabled. ``state_dot`` is then (..., 11) = ``[s_dot, q_hat_dot, V_hat_dot,
+    nu_hat_dot, f_hat_dot]``; ``f_u`` (..., 3) is returned too.
     """
     eta = np.asarray(eta, float)
     nu = np.asarray(nu, float)
@@ -243,14 +256,27 @@ def command(ctrl: Controller, law: CurrentLaw, eta, nu, s, q_hat, V_hat, path,
     corr = (z @ ctrl.PinvKz.T + L @ ctrl.Pinv.T) / (2.0 * ctrl.mu)
     ff = phi_dot - np.einsum("...ij,...j->...i", A, phi) - corr
     uu = np.einsum("...ij,...j->...i", K, z) + np.einsum("ij,...j->...i", ctrl.Binv, ff)
+    nu_hat = nu if nu_hat is None else np.asarray(nu_hat, float)
+    f_hat = 0.0 * nu if f_hat is None else np.asarray(f_hat, float)
+    bo = law.bias
+    if bo is not None and bo.enabled:  # integral action: tau_cmd = B_u u - S(f_hat)
+        f_u = bo.saturate(f_hat)
+        uu = uu - np.einsum("ij,...j->...i", ctrl.Binv @ ctrl.vessel.Minv, f_u)
+    else:
+        f_u = 0.0 * f_hat
     tau = np.einsum("ij,...j->...i", ctrl.vessel.B_u, uu)
+    if bo is not None:
+        nh_dot, fh_dot = bo.rates(ctrl.vessel, nu, nu_hat, f_hat, tau)
+    else:
+        nh_dot = fh_dot = 0.0 * nu
     if grad:
         g1, g2 = law.grad_rd(s1, y1, psi_f, kappa, psi_c, Vx, Vy)
     else:
         g1 = g2 = np.full(np.shape(s1), np.nan)
     cc, sc = np.cos(psi_c), np.sin(psi_c)
     return dict(u=uu, tau_cmd=tau, phi=phi, phi_dot=phi_dot, z=z, L=L, s_dot=sd,
-                state_dot=np.concatenate([sd[..., None], qh_dot, Vh_dot], axis=-1),
+                state_dot=np.concatenate([sd[..., None], qh_dot, Vh_dot, nh_dot, fh_dot],
+                                         axis=-1), f_u=f_u,
                 Vu=np.stack([Vx, Vy], -1), Vu_dot=np.stack([Su[0].der, Su[1].der], -1),
                 delta=base["delta"], e=e, g_y=base["g_y"], delta_rho=base["delta_rho"],
                 grad=np.stack([cc * g1 - sc * g2, sc * g1 + cc * g2], -1),
@@ -264,10 +290,11 @@ def V1(ctrl: Controller, law: CurrentLaw, sig: dict):
     return V + ctrl.mu * np.einsum("...i,ij,...j->...", sig["z"], ctrl.P, sig["z"])
 
 
-def V1_rate(ctrl: Controller, law: CurrentLaw, sig: dict, V_c):
+def V1_rate(ctrl: Controller, law: CurrentLaw, sig: dict, V_c, f=0.0):
     """``V1_dot`` by the identity of docs/theory.md sec. 9.3, for the true current ``V_c``:
-    ``W - z^T Q z + (tau1 + tau2) . (V_c - Vu) + eps_q`` [m^2/s]. Nominal model, ``u`` in
-    the design range, no saturation.
+    ``W - z^T Q z + (tau1 + tau2) . (V_c - Vu) + eps_q + 2 mu z^T P M^-1 (f - f_u)``
+    [m^2/s]. Nominal model plus a bias force ``f`` [N, N, N m] (sec. 9.11; ``f_u`` the
+    saturated estimate the law subtracts), ``u`` in the design range, no saturation.
 
     ``tau1 = R(psi_c) [s1, g_y]``, ``tau2 = -2 mu (P z)_3 R(psi_c) grad r_d``,
     ``eps_q = -(e delta_rho / (gamma V_d)) (R(psi_c)^T Vu_dot)_y``.
@@ -288,8 +315,10 @@ def V1_rate(ctrl: Controller, law: CurrentLaw, sig: dict, V_c):
     Vd = sig["Vu_dot"]
     eps_q = (-sig["e"] * sig["delta_rho"] / (kin.gamma * kin.V_d)
              * (-np.sin(pc) * Vd[..., 0] + np.cos(pc) * Vd[..., 1]))
+    fb = np.einsum("ij,...j->...i", ctrl.vessel.Minv, f - sig.get("f_u", 0.0 * z))
+    bias_term = 2.0 * ctrl.mu * np.einsum("...i,ij,...j->...", z, ctrl.P, fb)
     return (W - np.einsum("...i,...ij,...j->...", z, Q, z) + np.sum((t1 + t2) * Vt, -1)
-            + eps_q)
+            + eps_q + bias_term)
 
 
 def V1_along(ctrl: Controller, law: CurrentLaw, sig: dict, x_dot, nu_dot, s_dot):
@@ -426,11 +455,23 @@ def from_spec(design_spec, ctrl: Controller, path, samples: int = 20000,
     ``|y1| <= R_y``, ``|s1| <= R_s``, ``|kappa| <= kappa_max(path)``."""
     r0 = float(design_spec.current_max)
     ob = design_spec.observer
+    bo = bias_mod.BiasObserver.from_spec(design_spec.bias_observer, ctrl.vessel.tau_max)
     law = CurrentLaw(ctrl.kin, Saturation(r0, 1.2 * r0),
-                     Observer.from_bandwidth(ob.bandwidth, ob.zeta))
+                     Observer.from_bandwidth(ob.bandwidth, ob.zeta), bias=bo)
     rc = region_constants(ctrl, law, design_spec.R_y, design_spec.R_s, kappa_max(path),
                           samples, seed)
-    return replace(law, beta=2.0 * beta_min(rc, law.observer))
+    return with_weights(ctrl, law, rc)
+
+
+def with_weights(ctrl: Controller, law: CurrentLaw, rc: RegionConstants) -> CurrentLaw:
+    """``law`` with ``beta = 2 beta_min`` (sec. 9.5) and, with an enabled bias observer,
+    ``beta_b = 2 beta_b_min`` (sec. 9.11) on the region of ``rc``."""
+    beta = 2.0 * beta_min(rc, law.observer)
+    bb = 0.0
+    if law.bias is not None and law.bias.enabled:
+        bb = 2.0 * bias_mod.beta_b_min(rc, law.observer.k2, beta,
+                                       bias_mod.coupling_constant(ctrl, law.bias))
+    return replace(law, beta=beta, beta_b=bb)
 
 
 def observer_energy(observer: Observer, q, q_hat, V_c, V_hat, q_dot, q_hat_dot, V_c_dot,

@@ -417,6 +417,9 @@ class DesignSpec(_Frozen):
     bound of the ``feedforward_current`` law (sec. 9.6); 0: constant currents only."""
     observer: ObserverSpec = Field(default_factory=lambda: ObserverSpec())
     """The current observer of the ``feedforward_current`` law."""
+    bias_observer: BiasObserverSpec = Field(default_factory=lambda: BiasObserverSpec())
+    """The force-bias observer (integral action of the velocity loop) of the
+    ``feedforward_current`` law (docs/theory.md sec. 9.11)."""
 
 
 class ObserverSpec(_Frozen):
@@ -428,6 +431,25 @@ class ObserverSpec(_Frozen):
     """Observer bandwidth ``w`` [1/s]: both poles at ``-w`` for ``zeta = 1``."""
     zeta: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = 1.0
     """Observer damping ``zeta`` [-] (the ultimate bound assumes 1, critical damping)."""
+
+
+class BiasObserverSpec(_Frozen):
+    """Body-frame force-bias observer of the ``feedforward_current`` law: on the law's own
+    model ``M nu' = tau_cmd - D(u) nu + f``, ``nu_hat' = M^-1 (tau_cmd - D(u) nu + f_hat)
+    + l1 (nu - nu_hat)``, ``f_hat' = l2 M (nu - nu_hat)``, ``l1 = 2 zeta w``, ``l2 = w^2``;
+    the law subtracts the smoothly saturated ``S(f_hat)`` (docs/theory.md sec. 9.11)."""
+
+    enabled: bool = True
+    """False: the observer's states are frozen at ``nu_hat = nu(0)``, ``f_hat = 0`` and the
+    law is that of sec. 9.2 (no integral action)."""
+    bandwidth: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = 0.2
+    """Bandwidth ``w`` [1/s]: both poles of the error system at ``-w`` for ``zeta = 1``;
+    well above the yaw rate on the path (a bias turning at ``r`` is left at ``2 r/w``)."""
+    zeta: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = 1.0
+    """Damping ``zeta`` [-]."""
+    force_max: Annotated[float, Field(gt=0, le=0.8, allow_inf_nan=False)] = 0.3
+    """Largest bias force covered, per axis, as a fraction of the force capacity
+    ``tau_max`` [-]; the estimate the law uses is saturated smoothly below 1.2x this."""
 
 
 DesignSpec.model_rebuild()
