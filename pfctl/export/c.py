@@ -310,6 +310,7 @@ $guidance_block
     }
 $law_block
     mat_vec(B_U, uu, tau);
+$post_tau_block
     xc_dot[PFCTL_XC_S] = sd;
     if (!PFCTL_PATH_CLOSED && ((xc[PFCTL_XC_S] >= PFCTL_PATH_LENGTH && sd > 0.0)
                                || (xc[PFCTL_XC_S] <= 0.0 && sd < 0.0))) {
@@ -566,8 +567,9 @@ def render(numbers: dict, prov) -> dict:
                law_block=PAPER if law == "paper" else FEEDFORWARD,
                guidance_block=c_current.GUIDANCE if cur else GUIDANCE,
                helpers=(Template(c_current.CONSTANTS).substitute(
-                   {k: _num(v) for k, v in numbers["current"].items()}) + c_current.HELPERS
-                   if cur else ""),
+                   {k: _num(v) for k, v in numbers["current"].items()}, M=_mat(model["M"]))
+                   + c_current.HELPERS if cur else ""),
+               post_tau_block=c_current.POST_TAU if cur else "",
                step_block=c_current.STEP if cur else EULER_STEP,
                init_block=c_current.INIT if cur else "",
                resolution=_num(init["resolution"]), golden_ratio=_num(init["golden_ratio"]),

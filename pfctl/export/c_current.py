@@ -6,18 +6,26 @@ rate, ``struct dn``), so that ``phi_dot`` is its exact total derivative as in
 :func:`pfctl.current.command`: one value pass gives ``s_dot``, ``c_s``, ``c_y``, the
 second pass differentiates ``r_d`` along the estimated motion. ``pfctl_step`` advances the
 observer by the exact solution of its linear equations over ``dt`` with the measured
-position and ``R(psi) [u, v]`` held (zero-order hold), ``e^{A_o dt}`` in closed form. No I/O.
+position and ``R(psi) [u, v]`` held (zero-order hold), ``e^{A_o dt}`` in closed form.
+The force-bias observer (sec. 9.11, :mod:`pfctl.bias`) follows ``tau``: the law subtracts
+its saturated estimate, ``xc_dot`` carries its rates, and ``pfctl_step`` advances it
+exactly with ``nu`` and ``tau`` held (the same 2 x 2 system per body axis in
+``(nu_hat_i, (M^-1 f_hat)_i)``, gains ``l1``, ``l2``). No I/O.
 """
 
 from __future__ import annotations
 
 XC_DEFS = """#define PFCTL_XC_Q_HAT 2  /* xc[2], xc[3]: observer position q_hat (NED) [m] */
 #define PFCTL_XC_V_HAT 4  /* xc[4], xc[5]: current estimate V_hat (NED) [m/s] */
+#define PFCTL_XC_NU_HAT 6 /* xc[6..8]: bias observer's velocity nu_hat [m/s, m/s, rad/s] */
+#define PFCTL_XC_F_HAT 9  /* xc[9..11]: body-frame force-bias estimate f_hat [N, N, N m] */
 """
 
 STEP_DOC = ("the current observer (q_hat, V_hat) by the exact solution of its\n"
-            " * linear equations over dt with q = eta[0..1] and R(psi) [u, v] held.")
-INIT_DOC = "q_hat = (eta[0], eta[1]), V_hat = 0."
+            " * linear equations over dt with q = eta[0..1] and R(psi) [u, v] held, and the\n"
+            " * force-bias observer (nu_hat, f_hat) likewise with nu and tau held.")
+INIT_DOC = ("q_hat = (eta[0], eta[1]), V_hat = 0, f_hat = 0; nu_hat = 0 (set\n"
+            " * xc[PFCTL_XC_NU_HAT..+2] = nu at the start, as pfctl simulate does).")
 
 CONSTANTS = """
 /* ---- current law: saturation of the estimate and observer gains --------------------- */
@@ -25,6 +33,12 @@ static const double SAT_R0 = $r0;  /* design.current_max [m/s] */
 static const double SAT_R1 = $r1;  /* bound of the saturated estimate [m/s] */
 static const double OBS_K1 = $k1;  /* [1/s] */
 static const double OBS_K2 = $k2;  /* [1/s^2] */
+/* force-bias observer (docs/theory.md sec. 9.11) */
+static const double BIAS_ON = $bias_enabled;  /* 0: states frozen, f_hat unused */
+static const double BIAS_L1 = $l1;  /* [1/s] */
+static const double BIAS_L2 = $l2;  /* [1/s^2] */
+static const double BIAS_F0[3] = {$f0_X, $f0_Y, $f0_N};  /* covered bias [N, N, N m] */
+static const double M_RB[3][3] = $M;  /* the law's inertia M [kg, kg m, kg m^2] */
 """
 
 HELPERS = r"""
@@ -100,9 +114,9 @@ static void crab_law(dn s1, dn y1, dn pf, dn kap, dn pc, dn vx, dn vy, dn out[6]
 }
 
 /* e^{A t} of A = [[-k1, 1], [-k2, 0]] (closed form; series where (disc t^2) is small). */
-static void observer_expm(double t, double E[2][2])
+static void gains_expm(double k1, double k2, double t, double E[2][2])
 {
-    double m = -0.5 * OBS_K1, disc = 0.25 * OBS_K1 * OBS_K1 - OBS_K2, x = disc * t * t;
+    double m = -0.5 * k1, disc = 0.25 * k1 * k1 - k2, x = disc * t * t;
     double c, s, em = exp(m * t);
     if (fabs(x) < 1e-4) {
         c = 1.0 + x / 2.0 + x * x / 24.0 + x * x * x / 720.0;
@@ -116,10 +130,40 @@ static void observer_expm(double t, double E[2][2])
         c = cos(w * t);
         s = sin(w * t) / w;
     }
-    E[0][0] = em * (c - 0.5 * OBS_K1 * s);
+    E[0][0] = em * (c - 0.5 * k1 * s);
     E[0][1] = em * s;
-    E[1][0] = -em * OBS_K2 * s;
-    E[1][1] = em * (c + 0.5 * OBS_K1 * s);
+    E[1][0] = -em * k2 * s;
+    E[1][1] = em * (c + 0.5 * k1 * s);
+}
+
+static void observer_expm(double t, double E[2][2]) { gains_expm(OBS_K1, OBS_K2, t, E); }
+
+/* per-axis saturation of the bias estimate: f inside f0, f0 + w tanh((|f| - f0)/w) beyond,
+ * w = 0.2 f0 (below f1 = 1.2 f0) */
+static double bias_saturate(double f, double f0)
+{
+    double a = fabs(f), w = 0.2 * f0;
+    if (a <= f0) {
+        return f;
+    }
+    return (f > 0.0 ? 1.0 : -1.0) * (f0 + w * tanh((a - f0) / w));
+}
+
+/* M^-1 (tau - D(u) nu) of the law's model, D(u) = D0 + u D1 at the measured surge speed */
+static void model_accel(const double tau[3], const double nu[3], double acc[3])
+{
+    double Dn[3], rhs[3];
+    int i, j;
+    for (i = 0; i < 3; ++i) {
+        Dn[i] = 0.0;
+        for (j = 0; j < 3; ++j) {
+            Dn[i] += (D0[i][j] + nu[0] * D1[i][j]) * nu[j];
+        }
+        rhs[i] = tau[i] - Dn[i];
+    }
+    for (i = 0; i < 3; ++i) {
+        acc[i] = M_INV[i][0] * rhs[0] + M_INV[i][1] * rhs[1] + M_INV[i][2] * rhs[2];
+    }
 }
 """
 
@@ -166,6 +210,56 @@ STEP = r"""
             x1 = xc[4 + i] + vel[i];
             xc[2 + i] = eta[i] + E[0][0] * x0 + E[0][1] * x1;
             xc[4 + i] = -vel[i] + E[1][0] * x0 + E[1][1] * x1;
+        }
+    }"""
+
+STEP += r"""
+    if (BIAS_ON != 0.0) {
+        /* bias observer: per body axis x = (nu_hat_i, g_i), g = M^-1 f_hat, obeys
+         * x' = A_b x + b with nu and tau held: x(dt) = x* + e^{A_b dt} (x(0) - x*),
+         * x* = (nu_i, -a_i), a = M^-1 (tau - D(u) nu) */
+        double Eb[2][2], acc[3], g[3], g1[3];
+        model_accel(tau, nu, acc);
+        gains_expm(BIAS_L1, BIAS_L2, dt, Eb);
+        for (i = 0; i < 3; ++i) {
+            g[i] = M_INV[i][0] * xc[PFCTL_XC_F_HAT] + M_INV[i][1] * xc[PFCTL_XC_F_HAT + 1]
+                   + M_INV[i][2] * xc[PFCTL_XC_F_HAT + 2];
+        }
+        for (i = 0; i < 3; ++i) {
+            double x0 = xc[PFCTL_XC_NU_HAT + i] - nu[i], x1 = g[i] + acc[i];
+            xc[PFCTL_XC_NU_HAT + i] = nu[i] + Eb[0][0] * x0 + Eb[0][1] * x1;
+            g1[i] = -acc[i] + Eb[1][0] * x0 + Eb[1][1] * x1;
+        }
+        for (i = 0; i < 3; ++i) {
+            xc[PFCTL_XC_F_HAT + i] = M_RB[i][0] * g1[0] + M_RB[i][1] * g1[1]
+                                     + M_RB[i][2] * g1[2];
+        }
+    }"""
+
+POST_TAU = r"""
+    {
+        /* integral action (sec. 9.11): tau_cmd = B_u u - S(f_hat); the bias observer's
+         * rates nu_hat' = M^-1 (tau_cmd - D(u) nu + f_hat) + l1 (nu - nu_hat),
+         * f_hat' = l2 M (nu - nu_hat) */
+        double acc[3], fh[3], ev[3], mf[3];
+        int k;
+        for (k = 0; k < 3; ++k) {
+            fh[k] = xc[PFCTL_XC_F_HAT + k];
+            if (BIAS_ON != 0.0) {
+                tau[k] -= bias_saturate(fh[k], BIAS_F0[k]);
+            }
+        }
+        if (BIAS_ON != 0.0) {
+            model_accel(tau, nu, acc);
+            mat_vec(M_INV, fh, mf);
+            for (k = 0; k < 3; ++k) {
+                ev[k] = nu[k] - xc[PFCTL_XC_NU_HAT + k];
+            }
+            for (k = 0; k < 3; ++k) {
+                xc_dot[PFCTL_XC_NU_HAT + k] = acc[k] + mf[k] + BIAS_L1 * ev[k];
+                xc_dot[PFCTL_XC_F_HAT + k] = BIAS_L2 * (M_RB[k][0] * ev[0] + M_RB[k][1] * ev[1]
+                                                        + M_RB[k][2] * ev[2]);
+            }
         }
     }"""
 

@@ -7,9 +7,10 @@ so a change of the design model flows through to the exported controller. No I/O
 
 Layout (``docs/export.md``): the controller states ``xc = [s, k0]`` (the virtual target's
 arc length [m] and the heading branch, a constant set by ``pfctl_init``); for
-``feedforward_current`` ``xc = [s, k0, q_hat_x, q_hat_y, V_hat_x, V_hat_y]`` (the observer
-states of :data:`pfctl.current.STATE_NAMES` after ``k0``) with the section ``current``
-(saturation radii, observer gains); matrices are 3x3 nested lists, rows first; SI units
+``feedforward_current`` ``xc = [s, k0, q_hat_x, q_hat_y, V_hat_x, V_hat_y, nu_hat_u,
+nu_hat_v, nu_hat_r, f_hat_X, f_hat_Y, f_hat_N]`` (the observer states of
+:data:`pfctl.current.STATE_NAMES` after ``k0``) with the section ``current`` (saturation
+radii, observer gains, the force-bias observer's ``bias_enabled``, ``l1``, ``l2``, ``f0_*``); matrices are 3x3 nested lists, rows first; SI units
 and radians.
 """
 
@@ -65,7 +66,13 @@ RULES = {
                    "c_s/V_d - K2 e - gamma y1 V_d sigma, y1_dot_d with + c_y; phi_dot along "
                    "the estimated motion (measured nu, Vu for the current, Vu' = DS V_hat'); "
                    "law: feedforward; pfctl_step advances the observer exactly over dt "
-                   "with q and R(psi) [u, v] held",
+                   "with q and R(psi) [u, v] held. Force-bias observer (sec. 9.11, "
+                   "bias_enabled = 1): tau_cmd = B_u u - S_b(f_hat), S_b per axis f (|f| <= "
+                   "f0), sign(f) (f0 + w tanh((|f| - f0)/w)) beyond, w = 0.2 f0; nu_hat' = "
+                   "M_inv (tau_cmd - (D0 + nu[0] D1) nu + f_hat) + l1 (nu - nu_hat), "
+                   "f_hat' = l2 M (nu - nu_hat); pfctl_init: nu_hat = 0 (set it to nu), "
+                   "f_hat = 0; pfctl_step advances it exactly with nu and tau held; "
+                   "bias_enabled = 0: its states are frozen and f_hat is not used",
 }
 """The equations, stated in every format (docs/theory.md sec. 3-4)."""
 
@@ -103,8 +110,16 @@ def law_numbers(loop, R_y: float, R_s: float) -> dict:
         from ..current import STATE_NAMES
 
         states = [*STATES, *STATE_NAMES[1:]]
+        bo = claw.bias
+        on = bo is not None and bo.enabled
+        f0 = bo.f0 if bo is not None else (1.0, 1.0, 1.0)
         extra = {"current": {"r0": float(claw.sat.r0), "r1": float(claw.sat.r1),
-                             "k1": float(claw.observer.k1), "k2": float(claw.observer.k2)}}
+                             "k1": float(claw.observer.k1), "k2": float(claw.observer.k2),
+                             "bias_enabled": 1.0 if on else 0.0,
+                             "l1": float(bo.l1) if on else 0.0,
+                             "l2": float(bo.l2) if on else 0.0,
+                             "f0_X": float(f0[0]), "f0_Y": float(f0[1]),
+                             "f0_N": float(f0[2])}}
     return {
         "law": ctrl.law,
         "states": states,
