@@ -3,18 +3,20 @@
 
 The law's own model is ``M nu' = tau_cmd - D(u) nu`` (the design model, ``D`` at the
 measured surge speed). A force ``f`` [N, N, N m] it does not know (model errors, the truth
-plant's Coriolis remainder, a constant push) enters as ``M nu' = tau_cmd - D(u) nu + f``.
-The observer
+plant's Coriolis remainder, a constant push) enters as ``nu' = M^-1 (tau_cmd - D(u) nu) +
+b``, ``b = M^-1 f`` [m/s^2, m/s^2, rad/s^2]. The observer (states in the units of ``nu``
+and ``nu'``, so that the integrator's tolerances mean the same for them as for ``nu``)
 
-    nu_hat' = M^-1 (tau_cmd - D(u) nu + f_hat) + l1 (nu - nu_hat),
-    f_hat'  = l2 M (nu - nu_hat)
+    nu_hat' = M^-1 (tau_cmd - D(u) nu) + b_hat + l1 (nu - nu_hat),
+    b_hat'  = l2 (nu - nu_hat)
 
-has, with ``e = nu - nu_hat`` and ``g = M^-1 (f - f_hat)`` [m/s^2, m/s^2, rad/s^2], the
-error system ``e' = g - l1 e``, ``g' = M^-1 f' - l2 e``: per body axis the same linear
-2 x 2 system ``A_b = [[-l1, 1], [-l2, 0]]`` as the current observer's, independent of the
-controller and the path. The law subtracts ``S(f_hat)``, a per-axis smooth saturation
-(identity on ``|f_i| <= f0_i``, below ``f1_i = 1.2 f0_i``), which is nonexpansive towards
-every bias it covers: ``|f_i - S_i(f_hat_i)| <= |f_i - f_hat_i|`` for ``|f_i| <= f0_i``.
+has, with ``e = nu - nu_hat`` and ``g = b - b_hat``, the error system ``e' = g - l1 e``,
+``g' = b' - l2 e``: per body axis the same linear 2 x 2 system ``A_b = [[-l1, 1], [-l2,
+0]]`` as the current observer's, independent of the controller and the path. The law
+subtracts ``S(M b_hat)``, with ``S`` a per-axis smooth saturation of the force (identity
+on ``|f_i| <= f0_i``, below ``f1_i = 1.2 f0_i``), nonexpansive towards every bias it
+covers: ``|f_i - S_i(f_hat_i)| <= |f_i - f_hat_i|`` for ``|f_i| <= f0_i``
+(``f_hat = M b_hat``).
 
 Every function is vectorized over leading axes. No I/O.
 """
@@ -25,8 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-STATE_NAMES = ("nu_hat_u", "nu_hat_v", "nu_hat_r", "f_hat_X", "f_hat_Y", "f_hat_N")
-"""The bias observer's states ``[nu_hat, f_hat]`` [m/s, m/s, rad/s, N, N, N m]."""
+STATE_NAMES = ("nu_hat_u", "nu_hat_v", "nu_hat_r", "b_hat_u", "b_hat_v", "b_hat_r")
+"""The bias observer's states ``[nu_hat, b_hat]`` [m/s, m/s, rad/s, m/s^2, m/s^2, rad/s^2]
+(``f_hat = M b_hat`` is the force estimate)."""
 
 
 def _mv(A, x):
@@ -35,9 +38,9 @@ def _mv(A, x):
 
 @dataclass(frozen=True)
 class BiasObserver:
-    """Force-bias observer ``nu_hat' = M^-1 (tau_cmd - D(u) nu + f_hat) + l1 e``,
-    ``f_hat' = l2 M e`` (``e = nu - nu_hat``) and the saturation ``S`` of the estimate the
-    law subtracts."""
+    """Force-bias observer ``nu_hat' = M^-1 (tau_cmd - D(u) nu) + b_hat + l1 e``,
+    ``b_hat' = l2 e`` (``e = nu - nu_hat``) and the saturation ``S`` of the force estimate
+    ``M b_hat`` the law subtracts."""
 
     l1: float
     """[1/s]."""
@@ -46,7 +49,7 @@ class BiasObserver:
     f0: tuple[float, float, float]
     """Largest bias covered per axis [N, N, N m] (``force_max tau_max``)."""
     enabled: bool = True
-    """False: rates zero (the states stay at their initial values, ``f_hat = 0``)."""
+    """False: rates zero (the states stay at their initial values, ``b_hat = 0``)."""
 
     @classmethod
     def from_spec(cls, spec, tau_max) -> BiasObserver:
@@ -83,20 +86,21 @@ class BiasObserver:
         out = np.where(a > f0, f0 + w * np.tanh((a - f0) / w), a)
         return np.sign(f_hat) * out
 
-    def rates(self, vessel, nu, nu_hat, f_hat, tau_cmd):
-        """``(nu_hat_dot, f_hat_dot)`` (..., 3) each, on the law's model ``vessel``
+    def rates(self, vessel, nu, nu_hat, b_hat, tau_cmd):
+        """``(nu_hat_dot, b_hat_dot)`` (..., 3) each, on the law's model ``vessel``
         (``M``, ``D(u)`` at the measured surge speed, nominal uncertain scalars)."""
         nu = np.asarray(nu, float)
         e = nu - nu_hat
         if not self.enabled:
             return 0.0 * e, 0.0 * e
-        acc = _mv(vessel.Minv, tau_cmd - _mv(vessel.D(nu[..., 0]), nu) + f_hat)
-        return acc + self.l1 * e, self.l2 * _mv(vessel.M, e)
+        acc = _mv(vessel.Minv, tau_cmd - _mv(vessel.D(nu[..., 0]), nu))
+        return acc + b_hat + self.l1 * e, self.l2 * e
 
-    def error(self, vessel, nu, nu_hat, f_hat, f=0.0):
-        """``(e, g)`` (..., 3) each: ``e = nu - nu_hat``, ``g = M^-1 (f - f_hat)`` for the
-        true bias ``f`` (default 0: the nominal model)."""
-        return np.asarray(nu, float) - nu_hat, _mv(vessel.Minv, f - np.asarray(f_hat, float))
+    @staticmethod
+    def error(nu, nu_hat, b_hat, b=0.0):
+        """``(e, g)`` (..., 3) each: ``e = nu - nu_hat``, ``g = b - b_hat`` for the true
+        bias ``b = M^-1 f`` (default 0: the nominal model)."""
+        return np.asarray(nu, float) - nu_hat, b - np.asarray(b_hat, float)
 
     def energy(self, e, g, e_dot, g_dot):
         """``(W_b, W_b_dot)``: ``W_b = sum_i (e_i, g_i) P_b (e_i, g_i)^T`` and its rate
@@ -110,7 +114,7 @@ class BiasObserver:
 
 def coupling_constant(ctrl, bias: BiasObserver) -> float:
     """``a_b`` with ``|2 mu z^T P M^-1 (f - S(f_hat))| <= a_b Z |g|`` (``Z = |P^1/2 z|``,
-    ``g = M^-1 (f - f_hat)``, ``|f_i| <= f0_i``): ``a_b = 2 mu |P^1/2 M^-1 Ds| |Ds^-1 M|``
+    ``f_hat = M b_hat``, ``g = M^-1 (f - f_hat)``, ``|f_i| <= f0_i``): ``a_b = 2 mu |P^1/2 M^-1 Ds| |Ds^-1 M|``
     with the scaling ``Ds = diag(f0)`` (spectral norms; componentwise nonexpansiveness of
     ``S`` holds in every ``Ds``-weighted norm)."""
     ves = ctrl.vessel

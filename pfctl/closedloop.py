@@ -186,7 +186,7 @@ class ClosedLoop:
     @property
     def ix_obs(self) -> slice:
         """Slice of the current law's observer states ``[q_hat_x, q_hat_y, V_hat_x,
-        V_hat_y]`` and its bias observer's ``[nu_hat (3), f_hat (3)]`` (empty without the
+        V_hat_y]`` and its bias observer's ``[nu_hat (3), b_hat (3)]`` (empty without the
         current law; :data:`pfctl.current.STATE_NAMES`)."""
         i = self.ix_xi.stop
         return slice(i, i + (10 if self.current_law is not None else 0))
@@ -226,7 +226,7 @@ class ClosedLoop:
         X[..., IX_ETA] = eta0
         X[..., IX_NU] = nu0
         X[..., IX_S] = self.path.closest(eta0[..., :2])
-        if self.current_law is not None:  # q_hat = q, V_hat = 0, nu_hat = nu, f_hat = 0
+        if self.current_law is not None:  # q_hat = q, V_hat = 0, nu_hat = nu, b_hat = 0
             X[..., self.ix_obs.start:self.ix_obs.start + 2] = eta0[..., :2]
             X[..., self.ix_obs.start + 4:self.ix_obs.start + 7] = nu0
         if self.current_turn != 0:
@@ -311,7 +311,7 @@ class ClosedLoop:
             ob = X[:, self.ix_obs]
             sig = current_mod.command(self.controller, self.current_law, eta, nu, s,
                                       ob[:, :2], ob[:, 2:4], self.path, grad=False, k0=k0,
-                                      nu_hat=ob[:, 4:7], f_hat=ob[:, 7:10])
+                                      nu_hat=ob[:, 4:7], b_hat=ob[:, 7:10])
         elif self.baseline is None:
             sig = self.controller.command(eta, nu, s, self.path, k0)
         else:
@@ -466,11 +466,9 @@ class ClosedLoop:
                                             sig["current"], ob[:, 2:4], sig["eta_dot"][:, :2],
                                             rate[:, :2], sig["current_dot"], rate[:, 2:4])
         if law.bias is not None and law.beta_b > 0:
-            bo, ves = law.bias, self.controller.vessel
-            e, g = bo.error(ves, X[:, 3:6], ob[:, 4:7], ob[:, 7:10])
-            e_dot = sig["nu_dot"] - rate[:, 4:7]
-            g_dot = -np.einsum("ij,kj->ki", ves.Minv, rate[:, 7:10])
-            Wb, Wbd = bo.energy(e, g, e_dot, g_dot)
+            bo = law.bias
+            e, g = bo.error(X[:, 3:6], ob[:, 4:7], ob[:, 7:10])
+            Wb, Wbd = bo.energy(e, g, sig["nu_dot"] - rate[:, 4:7], -rate[:, 7:10])
             W, Wd = W + law.beta_b / law.beta * Wb, Wd + law.beta_b / law.beta * Wbd
         return dict(q_hat=ob[:, :2], Vc_hat=ob[:, 2:4], Vc_used=sig["Vu"], Vc=sig["current"],
                     V_T=V1 + law.beta * W, V_T_dot=V1dot + law.beta * Wd)

@@ -41,8 +41,8 @@ from .control import Controller
 from .guidance import KinematicLaw, path_errors
 
 STATE_NAMES = ("s", "q_hat_x", "q_hat_y", "Vc_hat_x", "Vc_hat_y", *bias_mod.STATE_NAMES)
-"""Controller-state layout ``[s, q_hat, V_hat, nu_hat, f_hat]`` [m, m, m, m/s, m/s, m/s,
-m/s, rad/s, N, N, N m] (the bias observer's states: :mod:`pfctl.bias`)."""
+"""Controller-state layout ``[s, q_hat, V_hat, nu_hat, b_hat]`` [m, m, m, m/s, m/s, m/s,
+m/s, rad/s, m/s^2, m/s^2, rad/s^2] (the bias observer's states: :mod:`pfctl.bias`)."""
 
 
 def _tanh(x):
@@ -135,7 +135,7 @@ class CurrentLaw:
     (:func:`from_spec`: ``2 beta_min``); NaN: not computed."""
     bias: bias_mod.BiasObserver | None = None
     """The force-bias observer (integral action, docs/theory.md sec. 9.11); None: none
-    (its states, if carried, are frozen and ``f_hat = 0``)."""
+    (its states, if carried, are frozen and ``b_hat = 0``)."""
     beta_b: float = 0.0
     """Weight of the bias observer's term ``beta_b W_b`` in ``V_T`` [m^2 s^3]
     (:func:`from_spec`: ``2 beta_b_min``)."""
@@ -207,7 +207,7 @@ class CurrentLaw:
 
 
 def command(ctrl: Controller, law: CurrentLaw, eta, nu, s, q_hat, V_hat, path,
-            grad: bool = True, k0=None, nu_hat=None, f_hat=None) -> dict:
+            grad: bool = True, k0=None, nu_hat=None, b_hat=None) -> dict:
     """Commanded input and every signal of the current-compensating feedforward law.
 
     ``eta``, ``nu`` (..., 3); ``s`` (...); ``q_hat``, ``V_hat`` (..., 2).
@@ -220,10 +220,10 @@ def command(ctrl: Controller, law: CurrentLaw, eta, nu, s, q_hat, V_hat, path,
     dual passes), which only :func:`V1_rate` needs: the right-hand side does not. ``k0``:
     the run's heading branch (:func:`pfctl.guidance.path_errors`; None: wrapped).
 
-    Bias observer (sec. 9.11): ``nu_hat``, ``f_hat`` (..., 3) its states (None: ``nu``
-    and 0); the law subtracts ``f_u = S(f_hat)`` from ``tau_cmd`` when ``law.bias`` is set
-    and enabled. ``state_dot`` is then (..., 11) = ``[s_dot, q_hat_dot, V_hat_dot,
-    nu_hat_dot, f_hat_dot]``; ``f_u`` (..., 3) is returned too.
+    Bias observer (sec. 9.11): ``nu_hat``, ``b_hat`` (..., 3) its states (None: ``nu``
+    and 0); the law subtracts ``f_u = S(M b_hat)`` from ``tau_cmd`` when ``law.bias`` is
+    set and enabled. With ``law.bias`` set, ``state_dot`` is (..., 11) = ``[s_dot,
+    q_hat_dot, V_hat_dot, nu_hat_dot, b_hat_dot]``; ``f_u`` (..., 3) is returned too.
     """
     eta = np.asarray(eta, float)
     nu = np.asarray(nu, float)
@@ -257,26 +257,24 @@ def command(ctrl: Controller, law: CurrentLaw, eta, nu, s, q_hat, V_hat, path,
     ff = phi_dot - np.einsum("...ij,...j->...i", A, phi) - corr
     uu = np.einsum("...ij,...j->...i", K, z) + np.einsum("ij,...j->...i", ctrl.Binv, ff)
     nu_hat = nu if nu_hat is None else np.asarray(nu_hat, float)
-    f_hat = 0.0 * nu if f_hat is None else np.asarray(f_hat, float)
+    b_hat = 0.0 * nu if b_hat is None else np.asarray(b_hat, float)
     bo = law.bias
-    if bo is not None and bo.enabled:  # integral action: tau_cmd = B_u u - S(f_hat)
-        f_u = bo.saturate(f_hat)
+    if bo is not None and bo.enabled:  # integral action: tau_cmd = B_u u - S(M b_hat)
+        f_u = bo.saturate(np.einsum("ij,...j->...i", ctrl.vessel.M, b_hat))
         uu = uu - np.einsum("ij,...j->...i", ctrl.Binv @ ctrl.vessel.Minv, f_u)
     else:
-        f_u = 0.0 * f_hat
+        f_u = 0.0 * b_hat
     tau = np.einsum("ij,...j->...i", ctrl.vessel.B_u, uu)
+    rates = [sd[..., None], qh_dot, Vh_dot]
     if bo is not None:
-        nh_dot, fh_dot = bo.rates(ctrl.vessel, nu, nu_hat, f_hat, tau)
-    else:
-        nh_dot = fh_dot = 0.0 * nu
+        rates += list(bo.rates(ctrl.vessel, nu, nu_hat, b_hat, tau))
     if grad:
         g1, g2 = law.grad_rd(s1, y1, psi_f, kappa, psi_c, Vx, Vy)
     else:
         g1 = g2 = np.full(np.shape(s1), np.nan)
     cc, sc = np.cos(psi_c), np.sin(psi_c)
     return dict(u=uu, tau_cmd=tau, phi=phi, phi_dot=phi_dot, z=z, L=L, s_dot=sd,
-                state_dot=np.concatenate([sd[..., None], qh_dot, Vh_dot, nh_dot, fh_dot],
-                                         axis=-1), f_u=f_u,
+                state_dot=np.concatenate(rates, axis=-1), f_u=f_u,
                 Vu=np.stack([Vx, Vy], -1), Vu_dot=np.stack([Su[0].der, Su[1].der], -1),
                 delta=base["delta"], e=e, g_y=base["g_y"], delta_rho=base["delta_rho"],
                 grad=np.stack([cc * g1 - sc * g2, sc * g1 + cc * g2], -1),

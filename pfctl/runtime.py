@@ -10,8 +10,8 @@ Glossary: ``eta = [x, y, psi]`` NED [m, m, rad]; ``nu = [u, v, r]`` body-fixed, 
 the water [m/s, m/s, rad/s], ``psi`` the continuous (never wrapped) heading; ``xc = [s,
 k0]`` the virtual target's arc length [m] and the heading branch (a constant) (law
 ``feedforward_current``: ``xc = [s, k0, q_hat_x, q_hat_y, V_hat_x, V_hat_y, nu_hat (3),
-f_hat (3)]``, the current observer's position [m] and current estimate [m/s] after them,
-then the force-bias observer's velocity and body-frame force estimate; its crab-angle ``r_d`` is
+b_hat (3)]``, the current observer's position [m] and current estimate [m/s] after them,
+then the force-bias observer's velocity and body-frame bias ``b_hat = M^-1 f_hat``; its crab-angle ``r_d`` is
 differentiated by forward-mode dual numbers, :class:`_D`, and :meth:`step` advances the
 observer by the matrix exponential of its linear equations, by scaling and squaring);
 ``tau = [X, Y, N]`` [N, N, N m] before allocation. Every function is vectorized over
@@ -328,41 +328,39 @@ class ExportedController:
                 np.concatenate([qh_dot, vh_dot], axis=-1))
 
     def _bias(self, nu, xc, tau):
-        """``(tau_cmd, [nu_hat_dot, f_hat_dot])`` of the force-bias observer (the JSON's
+        """``(tau_cmd, [nu_hat_dot, b_hat_dot])`` of the force-bias observer (the JSON's
         rule ``current_law``); ``bias_enabled = 0``: ``tau`` unchanged, rates 0."""
         c = self.doc["current"]
         if float(c["bias_enabled"]) == 0.0:
             return tau, np.zeros(np.shape(nu)[:-1] + (6,))
         l1, l2 = float(c["l1"]), float(c["l2"])
         f0 = np.array([float(c[k]) for k in ("f0_X", "f0_Y", "f0_N")])
-        fh = xc[..., 9:12]
+        bh = xc[..., 9:12]
+        fh = bh @ self._a("model", "M").T
         a, w = np.abs(fh), 0.2 * f0
         tau = tau - np.sign(fh) * np.where(a > f0, f0 + w * np.tanh((a - f0) / w), a)
-        Minv, M = self._a("model", "M_inv"), self._a("model", "M")
-        Du = self._a("model", "D0") + nu[..., 0, None, None] * self._a("model", "D1")
-        acc = (tau - np.einsum("...ij,...j->...i", Du, nu) + fh) @ Minv.T
         ev = nu - xc[..., 6:9]
-        return tau, np.concatenate([acc + l1 * ev, l2 * ev @ M.T], axis=-1)
+        return tau, np.concatenate([self._accel(nu, tau) + bh + l1 * ev, l2 * ev], axis=-1)
+
+    def _accel(self, nu, tau):
+        """``M^-1 (tau - (D0 + u D1) nu)`` of the law's model [m/s^2, m/s^2, rad/s^2]."""
+        Du = self._a("model", "D0") + nu[..., 0, None, None] * self._a("model", "D1")
+        return (tau - np.einsum("...ij,...j->...i", Du, nu)) @ self._a("model", "M_inv").T
 
     def _bias_step(self, dt, nu, xc, tau):
-        """``(nu_hat, f_hat)`` after ``dt`` [s] with ``nu`` and ``tau`` held: per body axis
-        ``(nu_hat_i, (M^-1 f_hat)_i)`` by the augmented matrix exponential."""
+        """``(nu_hat, b_hat)`` after ``dt`` [s] with ``nu`` and ``tau`` held: per body axis
+        by the augmented matrix exponential."""
         c = self.doc["current"]
         l1, l2 = float(c["l1"]), float(c["l2"])
-        Minv, M = self._a("model", "M_inv"), self._a("model", "M")
-        nu2, xc2, tau2 = np.atleast_2d(nu), np.atleast_2d(xc), np.atleast_2d(tau)
+        nu2, xc2 = np.atleast_2d(nu), np.atleast_2d(xc)
+        acc = np.atleast_2d(self._accel(nu2, np.atleast_2d(tau)))
         out = np.empty((xc2.shape[0], 6))
         for j in range(xc2.shape[0]):
-            Du = self._a("model", "D0") + nu2[j, 0] * self._a("model", "D1")
-            acc = Minv @ (tau2[j] - Du @ nu2[j])
-            g = Minv @ xc2[j, 9:12]
-            g1 = np.empty(3)
             for i in range(3):
-                A = np.array([[-l1, 1.0, acc[i] + l1 * nu2[j, i]], [-l2, 0.0, l2 * nu2[j, i]],
-                              [0.0, 0.0, 0.0]]) * dt
-                x = _expm(A) @ np.array([xc2[j, 6 + i], g[i], 1.0])
-                out[j, i], g1[i] = x[0], x[1]
-            out[j, 3:] = M @ g1
+                A = np.array([[-l1, 1.0, acc[j, i] + l1 * nu2[j, i]],
+                              [-l2, 0.0, l2 * nu2[j, i]], [0.0, 0.0, 0.0]]) * dt
+                x = _expm(A) @ np.array([xc2[j, 6 + i], xc2[j, 9 + i], 1.0])
+                out[j, i], out[j, 3 + i] = x[0], x[1]
         return out.reshape(np.shape(xc)[:-1] + (6,))
 
     def law(self, eta, nu, xc):

@@ -585,7 +585,7 @@ def _rate_error(got, ref, floor):
 def test_c_current_law_reproduces_sim(runs, exported, compiled, capsys):
     """configs/current_circle.yaml: the exported law (PFCTL_NX 12) at every recorded sample
     gives sim.h5's tau_cmd, and xc_dot = [s_dot, 0, q_hat_dot, V_hat_dot, nu_hat_dot,
-    f_hat_dot] of pfctl's closed loop, to 1e-9 relative."""
+    b_hat_dot] of pfctl's closed loop, to 1e-9 relative."""
     sim, attrs, xc, loop, ctl, rt = _current_setup(runs, exported, compiled)
     assert xc.shape[1] == 12
     tau, xcd, code = ctl.law(sim["eta"], sim["nu"], xc)
@@ -596,14 +596,13 @@ def test_c_current_law_reproduces_sim(runs, exported, compiled, capsys):
     assert np.all(xcd[:, 1] == 0.0)  # k0 is a constant
     err_q = _rate_error(xcd[:, 2:4], ref[:, loop.ix_obs][:, :2], Vd)
     err_v = _rate_error(xcd[:, 4:6], ref[:, loop.ix_obs][:, 2:4], k2 * 1.0)
-    # the bias observer: nu_hat_dot ~ nu_dot, f_hat_dot ~ l2 M e (floors: their scales)
+    # the bias observer: nu_hat_dot ~ nu_dot, b_hat_dot = l2 e (floors: their scales)
     bo = loop.current_law.bias
     err_n = _rate_error(xcd[:, 6:9], ref[:, loop.ix_obs][:, 4:7], 1e-3)
-    err_f = _rate_error(xcd[:, 9:], ref[:, loop.ix_obs][:, 7:], bo.l2 * 1e-3 * np.max(
-        np.abs(loop.vessel.M)))
+    err_f = _rate_error(xcd[:, 9:], ref[:, loop.ix_obs][:, 7:], bo.l2 * 1e-3)
     with capsys.disabled():
         print(f"\ncurrent_circle: tau {err_tau:.3e}, s_dot {err_s:.3e}, q_hat_dot "
-              f"{err_q:.3e}, V_hat_dot {err_v:.3e}, nu_hat_dot {err_n:.3e}, f_hat_dot "
+              f"{err_q:.3e}, V_hat_dot {err_v:.3e}, nu_hat_dot {err_n:.3e}, b_hat_dot "
               f"{err_f:.3e}")
     assert max(err_tau, err_s, err_q, err_v, err_n, err_f) <= RTOL
     tau_r, xcd_r, code_r = rt.law(sim["eta"], sim["nu"], xc)
@@ -632,9 +631,10 @@ def test_c_current_law_off_trajectory(runs, exported, compiled):
 
     k0 = heading_branch(eta[:, 2], s, loop.path)  # psi_f in [-pi, pi): as the wrapped loop
     f0 = np.asarray(loop.current_law.bias.f0)  # bias estimates on every saturation branch
+    Minv = loop.vessel.Minv
     xc = np.column_stack([s, k0, q + rng.normal(0, 5, (n, 2)), mag * np.cos(ang),
                           mag * np.sin(ang), nu + rng.normal(0, [0.05, 0.05, 1e-3], (n, 3)),
-                          rng.uniform(-2, 2, (n, 3)) * f0])
+                          (rng.uniform(-2, 2, (n, 3)) * f0) @ Minv.T])
     from pfctl.simulate import build_loop
 
     loop = build_loop(*workflows.load_run_design(runs("current_circle"))[:2])  # wrapped
@@ -650,7 +650,7 @@ def test_c_current_law_off_trajectory(runs, exported, compiled):
     np.testing.assert_allclose(xcd_c, xcd_r, rtol=RTOL, atol=1e-12)
     np.testing.assert_array_equal(code_c, code_r)
     assert np.mean(mag > 0.5) > 0.3  # the saturated branch is exercised
-    assert np.mean(np.abs(xc[:, 9:]) > f0) > 0.3  # and the bias estimate's
+    assert np.mean(np.abs(xc[:, 9:] @ loop.vessel.M.T) > f0) > 0.3  # and the bias's
 
 
 def test_c_current_step_is_the_exact_observer_solution(runs, exported, compiled):
@@ -670,9 +670,7 @@ def test_c_current_step_is_the_exact_observer_solution(runs, exported, compiled)
         np.testing.assert_array_equal(tau, tau_l)
         np.testing.assert_allclose(xn[:, 0], x0[:, 0] + dt * xcd[:, 0], rtol=0, atol=1e-9)
         xr, _, _ = rt.step(dt, eta, nu, x0)
-        np.testing.assert_allclose(xn[:, :9], xr[:, :9], rtol=1e-10, atol=1e-9)
-        np.testing.assert_allclose(xn[:, 9:], xr[:, 9:], rtol=1e-10,  # f_hat [N, N, N m]
-                                   atol=1e-12 * np.max(np.abs(loop.vessel.tau_max)))
+        np.testing.assert_allclose(xn, xr, rtol=1e-10, atol=1e-9)
         for j in range(0, len(idx), 5):
             c, sn = np.cos(eta[j, 2]), np.sin(eta[j, 2])
             vel = np.array([c * nu[j, 0] - sn * nu[j, 1], sn * nu[j, 0] + c * nu[j, 1]])
@@ -683,19 +681,17 @@ def test_c_current_step_is_the_exact_observer_solution(runs, exported, compiled)
 
             ode = solve_ivp(f, (0, dt), x0[j, 2:6], method="DOP853", rtol=1e-12, atol=1e-12)
             np.testing.assert_allclose(xn[j, 2:6], ode.y[:, -1], rtol=1e-9, atol=1e-8)
-            # the bias observer with nu and tau held: nu_hat' = M^-1 (tau - D(u) nu +
-            # f_hat) + l1 (nu - nu_hat), f_hat' = l2 M (nu - nu_hat)
+            # the bias observer with nu and tau held: nu_hat' = M^-1 (tau - D(u) nu) +
+            # b_hat + l1 (nu - nu_hat), b_hat' = l2 (nu - nu_hat)
             ves, bo = loop.vessel, loop.current_law.bias
             a = ves.Minv @ (tau[j] - ves.D(nu[j, 0]) @ nu[j])
 
             def fb(t, x, j=j, a=a):
                 ev = nu[j] - x[:3]
-                return np.concatenate([a + ves.Minv @ x[3:] + bo.l1 * ev, bo.l2 * ves.M @ ev])
+                return np.concatenate([a + x[3:] + bo.l1 * ev, bo.l2 * ev])
 
-            ode = solve_ivp(fb, (0, dt), x0[j, 6:], method="DOP853", rtol=1e-12, atol=1e-12)
-            np.testing.assert_allclose(xn[j, 6:9], ode.y[:3, -1], rtol=1e-9, atol=1e-9)
-            np.testing.assert_allclose(xn[j, 9:], ode.y[3:, -1], rtol=1e-8,
-                                       atol=1e-8 * np.max(np.abs(ves.tau_max)))
+            ode = solve_ivp(fb, (0, dt), x0[j, 6:], method="DOP853", rtol=1e-12, atol=1e-14)
+            np.testing.assert_allclose(xn[j, 6:], ode.y[:, -1], rtol=1e-9, atol=1e-11)
         assert np.all(xn[:, 1] == x0[:, 1])  # k0 is a constant
     init = ctl.init(sim["eta"][:1])
     assert abs(init[0, 0] - sim["s"][0]) <= 1e-9 * loop.path.length

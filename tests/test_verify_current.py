@@ -62,10 +62,16 @@ def test_current_circle_passes_from_the_cli(cli, configs_dir, tmp_path):
     est = next(c for c in v["checks"] if c["name"] == "current estimate")
     assert est["detail"]["estimate_final_error"] < 1e-4
     traj = hdf5.read_sim(out / "sim.h5")
-    assert traj.xc.shape[1] == 6 and traj.Vc_hat.shape == (len(traj.t), 2)  # s, k0, obs
+    # s, k0, the current observer (4), the bias observer's nu_hat (3) and f_hat (3)
+    assert traj.xc.shape[1] == 12 and traj.Vc_hat.shape == (len(traj.t), 2)
     assert traj.attrs["integrator_rhs"] == "reference"
-    np.testing.assert_array_equal(traj.xc[:, 4:], traj.Vc_hat)
+    np.testing.assert_array_equal(traj.xc[:, 4:6], traj.Vc_hat)
     np.testing.assert_array_equal(traj.xc[0, 2:4], traj.eta[0, :2])  # q_hat(0) = q(0)
+    np.testing.assert_array_equal(traj.xc[0, 6:9], traj.nu[0])  # nu_hat(0) = nu(0)
+    # nominal plant: no bias, and the estimate stays at 0 (to the integrator's error)
+    assert np.max(np.abs(traj.xc[:, 9:] / traj.attrs["tau_max"])) < 1e-6
+    c = next(c for c in v["checks"] if c["name"].startswith("V_T along"))
+    assert c["detail"]["bias_observer"] and c["detail"]["beta_b"] > 0
 
 
 def test_current_circle_final_error_and_force(make_spec, base, design):
@@ -199,7 +205,8 @@ def test_one_state_is_one_row_and_batches_equal_single_runs(make_spec, base, des
     rng = np.random.default_rng(4)
     X = loop.initial_state(np.array([[-650.0, 0.0, 0.0], [-600.0, 40.0, 0.5]]),
                            np.array([[2.0, 0.0, 0.0], [1.8, 0.1, 0.01]]))
-    X[:, loop.ix_obs] += rng.normal(0, [5, 5, 0.2, 0.2], (2, 4))
+    X[:, loop.ix_obs] += rng.normal(0, [5, 5, 0.2, 0.2, 0.05, 0.05, 1e-3, 1e-3, 1e-3, 1e-4],
+                                    (2, 10))  # q_hat, V_hat, nu_hat, b_hat
     rows = loop.rhs(X)
     for k in range(2):
         np.testing.assert_allclose(loop.take(np.array([k])).rhs(X[k]), rows[k], rtol=1e-12,

@@ -10,7 +10,7 @@ position and ``R(psi) [u, v]`` held (zero-order hold), ``e^{A_o dt}`` in closed 
 The force-bias observer (sec. 9.11, :mod:`pfctl.bias`) follows ``tau``: the law subtracts
 its saturated estimate, ``xc_dot`` carries its rates, and ``pfctl_step`` advances it
 exactly with ``nu`` and ``tau`` held (the same 2 x 2 system per body axis in
-``(nu_hat_i, (M^-1 f_hat)_i)``, gains ``l1``, ``l2``). No I/O.
+``(nu_hat_i, b_hat_i)``, gains ``l1``, ``l2``). No I/O.
 """
 
 from __future__ import annotations
@@ -18,13 +18,14 @@ from __future__ import annotations
 XC_DEFS = """#define PFCTL_XC_Q_HAT 2  /* xc[2], xc[3]: observer position q_hat (NED) [m] */
 #define PFCTL_XC_V_HAT 4  /* xc[4], xc[5]: current estimate V_hat (NED) [m/s] */
 #define PFCTL_XC_NU_HAT 6 /* xc[6..8]: bias observer's velocity nu_hat [m/s, m/s, rad/s] */
-#define PFCTL_XC_F_HAT 9  /* xc[9..11]: body-frame force-bias estimate f_hat [N, N, N m] */
+#define PFCTL_XC_B_HAT 9  /* xc[9..11]: bias estimate b_hat = M^-1 f_hat [m/s^2, m/s^2, rad/s^2]
+                           * (body frame; the force estimate is f_hat = M b_hat) */
 """
 
 STEP_DOC = ("the current observer (q_hat, V_hat) by the exact solution of its\n"
             " * linear equations over dt with q = eta[0..1] and R(psi) [u, v] held, and the\n"
-            " * force-bias observer (nu_hat, f_hat) likewise with nu and tau held.")
-INIT_DOC = ("q_hat = (eta[0], eta[1]), V_hat = 0, f_hat = 0; nu_hat = 0 (set\n"
+            " * force-bias observer (nu_hat, b_hat) likewise with nu and tau held.")
+INIT_DOC = ("q_hat = (eta[0], eta[1]), V_hat = 0, b_hat = 0; nu_hat = 0 (set\n"
             " * xc[PFCTL_XC_NU_HAT..+2] = nu at the start, as pfctl simulate does).")
 
 CONSTANTS = """
@@ -34,7 +35,7 @@ static const double SAT_R1 = $r1;  /* bound of the saturated estimate [m/s] */
 static const double OBS_K1 = $k1;  /* [1/s] */
 static const double OBS_K2 = $k2;  /* [1/s^2] */
 /* force-bias observer (docs/theory.md sec. 9.11) */
-static const double BIAS_ON = $bias_enabled;  /* 0: states frozen, f_hat unused */
+static const double BIAS_ON = $bias_enabled;  /* 0: states frozen, b_hat unused */
 static const double BIAS_L1 = $l1;  /* [1/s] */
 static const double BIAS_L2 = $l2;  /* [1/s^2] */
 static const double BIAS_F0[3] = {$f0_X, $f0_Y, $f0_N};  /* covered bias [N, N, N m] */
@@ -215,51 +216,36 @@ STEP = r"""
 
 STEP += r"""
     if (BIAS_ON != 0.0) {
-        /* bias observer: per body axis x = (nu_hat_i, g_i), g = M^-1 f_hat, obeys
-         * x' = A_b x + b with nu and tau held: x(dt) = x* + e^{A_b dt} (x(0) - x*),
-         * x* = (nu_i, -a_i), a = M^-1 (tau - D(u) nu) */
-        double Eb[2][2], acc[3], g[3], g1[3];
+        /* bias observer: per body axis x = (nu_hat_i, b_hat_i) obeys x' = A_b x + c with
+         * nu and tau held: x(dt) = x* + e^{A_b dt} (x(0) - x*), x* = (nu_i, -a_i),
+         * a = M^-1 (tau - D(u) nu) */
+        double Eb[2][2], acc[3], x0, x1;
         model_accel(tau, nu, acc);
         gains_expm(BIAS_L1, BIAS_L2, dt, Eb);
         for (i = 0; i < 3; ++i) {
-            g[i] = M_INV[i][0] * xc[PFCTL_XC_F_HAT] + M_INV[i][1] * xc[PFCTL_XC_F_HAT + 1]
-                   + M_INV[i][2] * xc[PFCTL_XC_F_HAT + 2];
-        }
-        for (i = 0; i < 3; ++i) {
-            double x0 = xc[PFCTL_XC_NU_HAT + i] - nu[i], x1 = g[i] + acc[i];
+            x0 = xc[PFCTL_XC_NU_HAT + i] - nu[i];
+            x1 = xc[PFCTL_XC_B_HAT + i] + acc[i];
             xc[PFCTL_XC_NU_HAT + i] = nu[i] + Eb[0][0] * x0 + Eb[0][1] * x1;
-            g1[i] = -acc[i] + Eb[1][0] * x0 + Eb[1][1] * x1;
-        }
-        for (i = 0; i < 3; ++i) {
-            xc[PFCTL_XC_F_HAT + i] = M_RB[i][0] * g1[0] + M_RB[i][1] * g1[1]
-                                     + M_RB[i][2] * g1[2];
+            xc[PFCTL_XC_B_HAT + i] = -acc[i] + Eb[1][0] * x0 + Eb[1][1] * x1;
         }
     }"""
 
 POST_TAU = r"""
-    {
-        /* integral action (sec. 9.11): tau_cmd = B_u u - S(f_hat); the bias observer's
-         * rates nu_hat' = M^-1 (tau_cmd - D(u) nu + f_hat) + l1 (nu - nu_hat),
-         * f_hat' = l2 M (nu - nu_hat) */
-        double acc[3], fh[3], ev[3], mf[3];
+    if (BIAS_ON != 0.0) {
+        /* integral action (sec. 9.11): tau_cmd = B_u u - S(M b_hat); the bias observer's
+         * rates nu_hat' = M^-1 (tau_cmd - D(u) nu) + b_hat + l1 (nu - nu_hat),
+         * b_hat' = l2 (nu - nu_hat) */
+        double acc[3], fh[3], ev;
         int k;
+        mat_vec(M_RB, xc + PFCTL_XC_B_HAT, fh);
         for (k = 0; k < 3; ++k) {
-            fh[k] = xc[PFCTL_XC_F_HAT + k];
-            if (BIAS_ON != 0.0) {
-                tau[k] -= bias_saturate(fh[k], BIAS_F0[k]);
-            }
+            tau[k] -= bias_saturate(fh[k], BIAS_F0[k]);
         }
-        if (BIAS_ON != 0.0) {
-            model_accel(tau, nu, acc);
-            mat_vec(M_INV, fh, mf);
-            for (k = 0; k < 3; ++k) {
-                ev[k] = nu[k] - xc[PFCTL_XC_NU_HAT + k];
-            }
-            for (k = 0; k < 3; ++k) {
-                xc_dot[PFCTL_XC_NU_HAT + k] = acc[k] + mf[k] + BIAS_L1 * ev[k];
-                xc_dot[PFCTL_XC_F_HAT + k] = BIAS_L2 * (M_RB[k][0] * ev[0] + M_RB[k][1] * ev[1]
-                                                        + M_RB[k][2] * ev[2]);
-            }
+        model_accel(tau, nu, acc);
+        for (k = 0; k < 3; ++k) {
+            ev = nu[k] - xc[PFCTL_XC_NU_HAT + k];
+            xc_dot[PFCTL_XC_NU_HAT + k] = acc[k] + xc[PFCTL_XC_B_HAT + k] + BIAS_L1 * ev;
+            xc_dot[PFCTL_XC_B_HAT + k] = BIAS_L2 * ev;
         }
     }"""
 

@@ -8,7 +8,7 @@ so a change of the design model flows through to the exported controller. No I/O
 Layout (``docs/export.md``): the controller states ``xc = [s, k0]`` (the virtual target's
 arc length [m] and the heading branch, a constant set by ``pfctl_init``); for
 ``feedforward_current`` ``xc = [s, k0, q_hat_x, q_hat_y, V_hat_x, V_hat_y, nu_hat_u,
-nu_hat_v, nu_hat_r, f_hat_X, f_hat_Y, f_hat_N]`` (the observer states of
+nu_hat_v, nu_hat_r, b_hat_u, b_hat_v, b_hat_r]`` (the observer states of
 :data:`pfctl.current.STATE_NAMES` after ``k0``) with the section ``current`` (saturation
 radii, observer gains, the force-bias observer's ``bias_enabled``, ``l1``, ``l2``, ``f0_*``); matrices are 3x3 nested lists, rows first; SI units
 and radians.
@@ -67,12 +67,12 @@ RULES = {
                    "the estimated motion (measured nu, Vu for the current, Vu' = DS V_hat'); "
                    "law: feedforward; pfctl_step advances the observer exactly over dt "
                    "with q and R(psi) [u, v] held. Force-bias observer (sec. 9.11, "
-                   "bias_enabled = 1): tau_cmd = B_u u - S_b(f_hat), S_b per axis f (|f| <= "
-                   "f0), sign(f) (f0 + w tanh((|f| - f0)/w)) beyond, w = 0.2 f0; nu_hat' = "
-                   "M_inv (tau_cmd - (D0 + nu[0] D1) nu + f_hat) + l1 (nu - nu_hat), "
-                   "f_hat' = l2 M (nu - nu_hat); pfctl_init: nu_hat = 0 (set it to nu), "
-                   "f_hat = 0; pfctl_step advances it exactly with nu and tau held; "
-                   "bias_enabled = 0: its states are frozen and f_hat is not used",
+                   "bias_enabled = 1): tau_cmd = B_u u - S_b(M b_hat), S_b per axis f (|f| "
+                   "<= f0), sign(f) (f0 + w tanh((|f| - f0)/w)) beyond, w = 0.2 f0; "
+                   "nu_hat' = M_inv (tau_cmd - (D0 + nu[0] D1) nu) + b_hat + l1 (nu - "
+                   "nu_hat), b_hat' = l2 (nu - nu_hat); pfctl_init: nu_hat = 0 (set it to "
+                   "nu), b_hat = 0; pfctl_step advances it exactly with nu and tau held; "
+                   "bias_enabled = 0: its states are frozen and b_hat is not used",
 }
 """The equations, stated in every format (docs/theory.md sec. 3-4)."""
 

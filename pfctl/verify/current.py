@@ -3,8 +3,9 @@ docs/theory.md sec. 9): the certificate ``V_T = V1 + beta W_o`` along the run, t
 ultimate bound under a slowly turning current, and the current estimate against the
 observer's closed-form error.
 
-``beta = 2 beta_min`` is recomputed here from :func:`pfctl.current.region_constants` on
-verify's own sample (``verify.samples``, seed ``verify.seed + 1``), not taken from the run.
+``beta = 2 beta_min`` (and, with the force-bias observer, ``beta_b = 2 beta_b_min``, sec.
+9.11) is recomputed here from :func:`pfctl.current.region_constants` on verify's own sample
+(``verify.samples``, seed ``verify.seed + 1``), not taken from the run.
 """
 
 from __future__ import annotations
@@ -40,13 +41,23 @@ def observer_closed_form(observer, t, V_c0) -> np.ndarray:
     return g[:, None] * np.asarray(V_c0, float)
 
 
+def bias_error_squared(loop, sim: dict) -> np.ndarray:
+    """``|xi_b|^2 = |nu - nu_hat|^2 + |b - b_hat|^2`` per sample with the nominal model's
+    bias ``b = 0`` (sec. 9.11), from the recorded ``nu`` and ``xc``."""
+    law = loop.current_law
+    xc = np.asarray(sim["xc"], float)
+    e, g = law.bias.error(np.asarray(sim["nu"], float), xc[:, 6:9], xc[:, 9:12])
+    return np.sum(e * e, -1) + np.sum(g * g, -1)
+
+
 def check_current(spec, design, sim: dict, sim_attrs: dict) -> list[Check]:
     """The certificate and estimate checks of the current law: ``V_T`` along the run, the
     estimate, and the recorded ``V_T_dot`` against the recorded ``V_T`` (sec. 6.6's rule)."""
     v = spec.verify
     loop, law, rc, kmax = _law(spec, design, v.samples, v.seed + 1)
     r0 = law.sat.r0
-    beta = 2.0 * current_mod.beta_min(rc, law.observer)
+    weighted = current_mod.with_weights(loop.controller, law, rc)
+    beta, beta_b = weighted.beta, weighted.beta_b
     t = np.asarray(sim["t"], float)
     Vc = np.asarray(sim["Vc"], float)
     speed = np.linalg.norm(Vc, axis=-1)
@@ -57,7 +68,8 @@ def check_current(spec, design, sim: dict, sim_attrs: dict) -> list[Check]:
     detail = {"beta": beta, "beta_min": beta / 2, "current_max": r0,
               "current_speed_max": float(speed.max()), "current_rate": rate,
               "b1": rc.b1, "lam": rc.lam, "a_x": rc.a_x, "a_z": rc.a_z, "a_q": rc.a_q,
-              "G_max": rc.G_max, "kappa_max": kmax,
+              "G_max": rc.G_max, "kappa_max": kmax, "beta_b": beta_b,
+              "bias_observer": bool(law.bias is not None and law.bias.enabled),
               "estimate_final_error": float(err[-1]),
               "estimate_final_error_relative": float(err[-1] / max(speed[-1], 1e-12))}
     out = []
@@ -90,6 +102,8 @@ def check_current(spec, design, sim: dict, sim_attrs: dict) -> list[Check]:
         xi2 = (np.sum((np.asarray(sim["eta"])[:, :2] - np.asarray(sim["q_hat"])) ** 2, -1)
                + err**2)
         VTd = np.asarray(sim["V1dot"], float) - beta * xi2  # W_o' = -|xi|^2 (constant V_c)
+        if beta_b > 0:  # W_b' = -|xi_b|^2 (constant bias; f = 0 on the nominal model)
+            VTd = VTd - beta_b * bias_error_squared(loop, sim)
         scale = float(np.max(np.abs(VTd[ok]))) + 1e-300
         viol = VTd[ok] - v.rtol * scale
         j = int(np.argmax(viol))
@@ -99,9 +113,13 @@ def check_current(spec, design, sim: dict, sim_attrs: dict) -> list[Check]:
         good = viol[j] <= 0 and inside.all()
         out.append(Check(name, PASS if good else FAIL, float(-VTd[ok][j] / scale),
                          f"t={t[ok][j]:.1f} s",
-                         f"V_T_dot = V1dot - beta |xi|^2 <= {v.rtol:g} max|V_T_dot| at "
-                         f"{int(ok.sum())} samples (beta = 2 beta_min = {beta:.3g}, verify's "
-                         f"sample); {int((~inside).sum())} samples outside the region",
+                         f"V_T_dot = V1dot - beta |xi|^2"
+                         f"{' - beta_b |xi_b|^2' if beta_b > 0 else ''} <= {v.rtol:g} "
+                         f"max|V_T_dot| at {int(ok.sum())} samples (beta = 2 beta_min = "
+                         f"{beta:.3g}"
+                         f"{f', beta_b = 2 beta_b_min = {beta_b:.3g}' if beta_b > 0 else ''}"
+                         f", verify's sample); {int((~inside).sum())} samples outside the "
+                         f"region",
                          detail))
     else:
         ub = ultimate_bound_nested(loop, law, spec, spec.design.current_rate_max, v)
