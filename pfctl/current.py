@@ -426,8 +426,14 @@ def ultimate_bound(rc: RegionConstants, observer: Observer, rate: float, mu: flo
     ``X_m = c_X/(2 b1) + r/sqrt(b1)``, ``Z_m = c_Z/(2 lam) + r/sqrt(lam)``.
     """
     Vt = observer.k1 / observer.k2 * rate
-    cX = rc.a_x * Vt + rc.a_q * rate
-    cZ = rc.a_z * Vt
+    return dict(V_tilde_max=float(Vt), **residual_level(rc, rc.a_x * Vt + rc.a_q * rate,
+                                                        rc.a_z * Vt, mu))
+
+
+def residual_level(rc: RegionConstants, cX: float, cZ: float, mu: float) -> dict:
+    """The level ``V_res`` outside which ``V1_dot <= -b1 X^2 - lam Z^2 + cX X + cZ Z < 0``
+    (the ellipse construction of :func:`ultimate_bound`), ``y1_max = sqrt(2 V_res)`` [m]
+    and the cruder ``V_res_box``; ``cX`` [m/s], ``cZ`` [m^2/s]."""
     r = np.sqrt(cX**2 / (4 * rc.b1) + cZ**2 / (4 * rc.lam))
     x0, z0, rx, rz = cX / (2 * rc.b1), cZ / (2 * rc.lam), r / np.sqrt(rc.b1), r / np.sqrt(rc.lam)
     Xm, Zm = x0 + rx, z0 + rz
@@ -436,8 +442,8 @@ def ultimate_bound(rc: RegionConstants, observer: Observer, rate: float, mu: flo
     f = 0.5 * (x0 + rx * np.cos(t)) ** 2 + mu * (z0 + rz * np.sin(t)) ** 2
     slope = Xm * rx + 2 * mu * Zm * rz  # bound on |df/dt|
     V_res = float(np.max(f) + slope * np.pi / (n - 1))
-    return dict(V_tilde_max=float(Vt), V_res=V_res, y1_max=float(np.sqrt(2 * V_res)),
-                V_res_box=float(0.5 * Xm**2 + mu * Zm**2))
+    return dict(V_res=V_res, y1_max=float(np.sqrt(2 * V_res)),
+                V_res_box=float(0.5 * Xm**2 + mu * Zm**2), c_X=float(cX), c_Z=float(cZ))
 
 
 # ---- construction and the observer's Lyapunov function ------------------------------

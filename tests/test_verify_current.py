@@ -216,3 +216,30 @@ def test_one_state_is_one_row_and_batches_equal_single_runs(make_spec, base, des
         single = simulate(s, design)
         np.testing.assert_allclose(tr.eta, single.eta, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(tr.Vc_hat, single.Vc_hat, rtol=1e-6, atol=1e-8)
+
+
+def test_truth_plant_is_bounded_by_the_residual_after_the_bias_estimate(make_spec, base,
+                                                                         design):
+    """Truth plant with model errors, constant current (sec. 9.11): verify says `bounded`
+    with the a posteriori residual level, the run stays below it, and the residual is the
+    one left after the bias estimate: without the observer (the mutation) the measured
+    mismatch d_P is far larger and the level with it."""
+    out = {}
+    for on in (True, False):
+        d = copy.deepcopy(base)
+        d["design"]["bias_observer"]["enabled"] = on
+        d["simulation"]["t_final"] = 900.0
+        d["simulation"]["plant"] = {"model": "truth", "M_scale": [1.15, 0.85, 1.2],
+                                    "D_scale": [0.8, 1.2, 0.9],
+                                    "current": {"speed": 0.4, "direction_deg": 200.0}}
+        traj, checks, status = run_and_verify(make_spec(d), design)
+        c = checks["V_T along trajectory (current law)"]
+        out[on] = (status, c, traj)
+    status, c, traj = out[True]
+    assert status == "bounded", c.summary
+    det = c.detail
+    assert det["max_abs_y1_after_entry"] <= det["y1_max"]
+    assert np.max(np.abs(traj.errors[traj.t >= 600, 1])) < 0.05  # the observer's effect
+    off = out[False][1].detail
+    assert off["d_P"] > 20 * det["d_P"], (off["d_P"], det["d_P"])
+    assert np.max(np.abs(out[False][2].errors[traj.t >= 600, 1])) > 0.1

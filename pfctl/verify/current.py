@@ -82,9 +82,10 @@ def check_current(spec, design, sim: dict, sim_attrs: dict) -> list[Check]:
     reasons = []
     if speed.max() > r0 * (1 + 1e-12):
         reasons.append(f"|V_c| = {speed.max():.3g} m/s > design.current_max = {r0:g} m/s")
-    if spec.simulation.plant.model != "nominal":
-        reasons.append("the truth plant (model error) is not covered by the current law's "
-                       "certificate")
+    truth = spec.simulation.plant.model != "nominal"
+    if truth and rate > 0:
+        reasons.append("the truth plant (model error) under a turning current is not "
+                       "covered by the current law's bounds")
     if lag:
         reasons.append("thruster lag is not covered")
     if rate > spec.design.current_rate_max * (1 + 1e-12):
@@ -98,6 +99,8 @@ def check_current(spec, design, sim: dict, sim_attrs: dict) -> list[Check]:
     if reasons:
         out.append(Check(name, FAIL, None, "-", "not certified: " + "; ".join(reasons),
                          detail))
+    elif truth:
+        out.append(_check_truth(loop, law, spec, design, sim, ok, v, detail, name))
     elif rate == 0:
         xi2 = (np.sum((np.asarray(sim["eta"])[:, :2] - np.asarray(sim["q_hat"])) ** 2, -1)
                + err**2)
@@ -154,6 +157,100 @@ def check_current(spec, design, sim: dict, sim_attrs: dict) -> list[Check]:
                              v.derivative_rtol)
         out.append(replace(c, name="V_T_dot vs numerical derivative"))
     return out
+
+
+def _check_truth(loop, law, spec, design, sim, ok, v, detail, name) -> Check:
+    """Truth plant, constant current: the a posteriori residual bound of sec. 9.11."""
+    t = np.asarray(sim["t"], float)
+    y1 = np.asarray(sim["errors"])[:, 1]
+    V1 = np.asarray(sim["V1"], float)
+    ub = residual_bound(loop, law, spec, design, sim, ok, v)
+    detail.update({k: val for k, val in ub.items() if k != "entry"})
+    if ub.get("entry") is None:
+        return Check(name, FAIL, None, "-", "not certified: truth plant, and no finite "
+                     "residual level that the run enters (sec. 9.11)", detail)
+    after = slice(ub["entry"], None)
+    ymax = float(np.max(np.abs(y1[after])))
+    v1max = float(np.max(V1[after]))
+    detail.update(entry_time=float(t[ub["entry"]]), max_abs_y1_after_entry=ymax)
+    good = v1max <= ub["V_res"] * (1 + v.rtol) and ymax <= ub["y1_max"]
+    return Check(name, BOUNDED if good else FAIL, float((ub["y1_max"] - ymax) / ub["y1_max"]),
+                 f"t>={t[ub['entry']]:.1f} s",
+                 f"truth plant: ultimately |y1| <= {ub['y1_max']:.3g} m (residual force "
+                 f"after the bias estimate |P^1/2 d| <= {ub['d_P']:.3g}, a posteriori from "
+                 f"t = {ub['start_time']:.0f} s; V1 <= {ub['V_res']:.3g} m^2 from t = "
+                 f"{t[ub['entry']]:.0f} s); run: max |y1| {ymax:.3g} m", detail)
+
+
+def residual_bound(loop, law, spec, design, sim, ok, v, rounds: int = 6) -> dict:
+    """Truth plant, constant current (sec. 9.11): the level ``V_res`` outside which
+    ``V1_dot <= -b1 X^2 - lam Z^2 + c_X X + c_Z Z < 0``, with ``c_X = a_x V~u + a_q
+    |Vu_dot|``, ``c_Z = a_z V~u + 2 mu d_P``; ``V~u = |V_c - Vu|``, ``|Vu_dot| <= k2 |q~|``
+    and ``d_P = |P^1/2 (d - M^-1 S(M b_hat))|``, ``d = nu_dot_plant(tau) -
+    nu_dot_model(tau_cmd)`` (:func:`pfctl.verify.lyapunov.mismatch_vectors`; the model
+    error with the same force on both sides) minus the bias the law removes: the mismatch
+    left after the bias estimate, which is what ``V1_dot`` sees (``tau_cmd = B_u u -
+    S(M b_hat)``, sec. 9.11). All maxima
+    over the samples from a start time on (a posteriori, like sec. 6.5's ``d_P``). For each
+    start (0, 1/4, 1/2 of the run, the steady window's start) with every later sample
+    usable, the region ``|y1| <= R`` is nested on the level (``R`` -> ``sqrt(2 V_res)``,
+    maxima from the entry on); the smallest level the run enters is returned (``entry``:
+    its first sample index, None if none)."""
+    from .lyapunov import mismatch_vectors
+
+    ctrl = loop.controller
+    t = np.asarray(sim["t"], float)
+    n = len(t)
+    w, U = np.linalg.eigh(ctrl.P)
+    Ph = U @ np.diag(w**0.5) @ U.T
+    d = mismatch_vectors(spec, sim, design.p_range)
+    if law.bias is not None and law.bias.enabled:
+        ves = ctrl.vessel
+        f_u = law.bias.saturate(np.asarray(sim["xc"], float)[:, 9:12] @ ves.M.T)
+        d = d - f_u @ ves.Minv.T
+    dP = np.linalg.norm(d @ Ph.T, axis=1)
+    Vt = np.linalg.norm(np.asarray(sim["Vc"]) - np.asarray(sim["Vc_used"]), axis=1)
+    Vd = law.observer.k2 * np.linalg.norm(np.asarray(sim["eta"])[:, :2]
+                                          - np.asarray(sim["q_hat"]), axis=1)
+    V1 = np.asarray(sim["V1"], float)
+    err = np.asarray(sim["errors"])
+    inside = (np.abs(err[:, 1]) <= spec.design.R_y) & (np.abs(err[:, 0]) <= spec.design.R_s)
+    usable = ok & inside
+    bad_after = np.cumsum(~usable[::-1])[::-1]  # unusable samples from i on
+    kmax = current_mod.kappa_max(loop.path)
+    cache: dict = {}
+
+    def rc_of(R):
+        if R not in cache:
+            cache[R] = current_mod.region_constants(ctrl, law, R, spec.design.R_s, kmax,
+                                                    v.samples, v.seed + 1)
+        return cache[R]
+
+    starts = sorted({int(np.searchsorted(t, x)) for x in
+                     (0.0, t[-1] / 4, t[-1] / 2, max(t[-1] - 300.0, 0.0))})
+    best = {"entry": None, "start_time": None}
+    for i0 in starts:
+        if i0 >= n or bad_after[i0] > 0:
+            continue
+        R, start, levels = float(spec.design.R_y), i0, []
+        for _ in range(rounds):
+            rc = rc_of(R)
+            sel = slice(start, None)
+            cX = rc.a_x * Vt[sel].max() + rc.a_q * Vd[sel].max()
+            cZ = rc.a_z * Vt[sel].max() + 2.0 * ctrl.mu * dP[sel].max()
+            lev = current_mod.residual_level(rc, cX, cZ, ctrl.mu)
+            below = np.flatnonzero(V1[start:] <= lev["V_res"])
+            if lev["y1_max"] > R or below.size == 0:
+                break
+            levels.append(lev["y1_max"])
+            cand = dict(lev, R_y=R, entry=start + int(below[0]), start_time=float(t[i0]),
+                        d_P=float(dP[sel].max()), V_tilde_u_max=float(Vt[sel].max()))
+            if best["entry"] is None or cand["y1_max"] < best["y1_max"]:
+                best = dict(cand, nested_levels=list(levels))
+            if lev["y1_max"] > 0.95 * R:
+                break
+            R, start = lev["y1_max"], cand["entry"]
+    return best
 
 
 def _check_estimate(law, sim, t, Vc, err, rate, speed, rtol, detail) -> Check:
