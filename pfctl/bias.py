@@ -114,9 +114,9 @@ class BiasObserver:
 
 def coupling_constant(ctrl, bias: BiasObserver) -> float:
     """``a_b`` with ``|2 mu z^T P M^-1 (f - S(f_hat))| <= a_b Z |g|`` (``Z = |P^1/2 z|``,
-    ``f_hat = M b_hat``, ``g = M^-1 (f - f_hat)``, ``|f_i| <= f0_i``): ``a_b = 2 mu |P^1/2 M^-1 Ds| |Ds^-1 M|``
-    with the scaling ``Ds = diag(f0)`` (spectral norms; componentwise nonexpansiveness of
-    ``S`` holds in every ``Ds``-weighted norm)."""
+    ``f_hat = M b_hat``, ``g = M^-1 (f - f_hat)``, ``|f_i| <= f0_i``):
+    ``a_b = 2 mu |P^1/2 M^-1 Ds| |Ds^-1 M|`` with the scaling ``Ds = diag(f0)`` (spectral
+    norms; componentwise nonexpansiveness of ``S`` holds in every ``Ds``-weighted norm)."""
     ves = ctrl.vessel
     w, U = np.linalg.eigh(ctrl.P)
     Ph = U @ np.diag(w**0.5) @ U.T

@@ -11,9 +11,10 @@ the water [m/s, m/s, rad/s], ``psi`` the continuous (never wrapped) heading; ``x
 k0]`` the virtual target's arc length [m] and the heading branch (a constant) (law
 ``feedforward_current``: ``xc = [s, k0, q_hat_x, q_hat_y, V_hat_x, V_hat_y, nu_hat (3),
 b_hat (3)]``, the current observer's position [m] and current estimate [m/s] after them,
-then the force-bias observer's velocity and body-frame bias ``b_hat = M^-1 f_hat``; its crab-angle ``r_d`` is
-differentiated by forward-mode dual numbers, :class:`_D`, and :meth:`step` advances the
-observer by the matrix exponential of its linear equations, by scaling and squaring);
+then the force-bias observer's velocity and body-frame bias ``b_hat = M^-1 f_hat``; its
+crab-angle ``r_d`` is differentiated by forward-mode dual numbers, :class:`_D`, and
+:meth:`step` advances both observers by the matrix exponential of their linear equations,
+by scaling and squaring);
 ``tau = [X, Y, N]`` [N, N, N m] before allocation. Every function is vectorized over
 leading axes. Codes as in ``pfctl_controller.h``.
 

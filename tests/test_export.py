@@ -686,7 +686,7 @@ def test_c_current_step_is_the_exact_observer_solution(runs, exported, compiled)
             ves, bo = loop.vessel, loop.current_law.bias
             a = ves.Minv @ (tau[j] - ves.D(nu[j, 0]) @ nu[j])
 
-            def fb(t, x, j=j, a=a):
+            def fb(t, x, j=j, a=a, bo=bo):
                 ev = nu[j] - x[:3]
                 return np.concatenate([a + x[3:] + bo.l1 * ev, bo.l2 * ev])
 

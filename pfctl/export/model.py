@@ -10,7 +10,8 @@ arc length [m] and the heading branch, a constant set by ``pfctl_init``); for
 ``feedforward_current`` ``xc = [s, k0, q_hat_x, q_hat_y, V_hat_x, V_hat_y, nu_hat_u,
 nu_hat_v, nu_hat_r, b_hat_u, b_hat_v, b_hat_r]`` (the observer states of
 :data:`pfctl.current.STATE_NAMES` after ``k0``) with the section ``current`` (saturation
-radii, observer gains, the force-bias observer's ``bias_enabled``, ``l1``, ``l2``, ``f0_*``); matrices are 3x3 nested lists, rows first; SI units
+radii, observer gains, the force-bias observer's ``bias_enabled``, ``l1``, ``l2``,
+``f0_*``); matrices are 3x3 nested lists, rows first; SI units
 and radians.
 """
 
