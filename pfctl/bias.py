@@ -55,8 +55,8 @@ class BiasObserver:
     def from_spec(cls, spec, tau_max) -> BiasObserver:
         """From ``design.bias_observer`` and the capacity ``tau_max`` (3,)."""
         w, z = spec.bandwidth, spec.zeta
-        f0 = tuple(float(v) for v in spec.force_max * np.asarray(tau_max, float))
-        return cls(2.0 * z * w, w * w, f0, bool(spec.enabled))
+        fx, fy, fn = (float(v) for v in spec.force_max * np.asarray(tau_max, float))
+        return cls(2.0 * z * w, w * w, (fx, fy, fn), bool(spec.enabled))
 
     @property
     def f1(self) -> np.ndarray:

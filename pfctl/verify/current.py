@@ -228,7 +228,7 @@ def residual_bound(loop, law, spec, design, sim, ok, v, rounds: int = 6) -> dict
 
     starts = sorted({int(np.searchsorted(t, x)) for x in
                      (0.0, t[-1] / 4, t[-1] / 2, max(t[-1] - 300.0, 0.0))})
-    best = {"entry": None, "start_time": None}
+    best: dict = {"entry": None, "start_time": None}
     for i0 in starts:
         if i0 >= n or bad_after[i0] > 0:
             continue
