@@ -222,8 +222,9 @@ def command(ctrl: Controller, law: CurrentLaw, eta, nu, s, q_hat, V_hat, path,
 
     Bias observer (sec. 9.11): ``nu_hat``, ``b_hat`` (..., 3) its states (None: ``nu``
     and 0); the law subtracts ``f_u = S(M b_hat)`` from ``tau_cmd`` when ``law.bias`` is
-    set and enabled. With ``law.bias`` set, ``state_dot`` is (..., 11) = ``[s_dot,
-    q_hat_dot, V_hat_dot, nu_hat_dot, b_hat_dot]``; ``f_u`` (..., 3) is returned too.
+    set and enabled. With ``law.bias`` set or ``nu_hat`` given, ``state_dot`` is (..., 11)
+    = ``[s_dot, q_hat_dot, V_hat_dot, nu_hat_dot, b_hat_dot]`` (else (..., 5)); ``f_u``
+    (..., 3) is returned too.
     """
     eta = np.asarray(eta, float)
     nu = np.asarray(nu, float)
@@ -256,6 +257,7 @@ def command(ctrl: Controller, law: CurrentLaw, eta, nu, s, q_hat, V_hat, path,
     corr = (z @ ctrl.PinvKz.T + L @ ctrl.Pinv.T) / (2.0 * ctrl.mu)
     ff = phi_dot - np.einsum("...ij,...j->...i", A, phi) - corr
     uu = np.einsum("...ij,...j->...i", K, z) + np.einsum("ij,...j->...i", ctrl.Binv, ff)
+    carried = nu_hat is not None  # the caller carries the bias observer's states
     nu_hat = nu if nu_hat is None else np.asarray(nu_hat, float)
     b_hat = 0.0 * nu if b_hat is None else np.asarray(b_hat, float)
     bo = law.bias
@@ -268,6 +270,8 @@ def command(ctrl: Controller, law: CurrentLaw, eta, nu, s, q_hat, V_hat, path,
     rates = [sd[..., None], qh_dot, Vh_dot]
     if bo is not None:
         rates += list(bo.rates(ctrl.vessel, nu, nu_hat, b_hat, tau))
+    elif carried:  # states carried without an observer: frozen
+        rates += [0.0 * nu, 0.0 * nu]
     if grad:
         g1, g2 = law.grad_rd(s1, y1, psi_f, kappa, psi_c, Vx, Vy)
     else:
