@@ -266,3 +266,14 @@ def test_constant_body_force_is_removed_at_steady_state(make_spec, base, config_
     assert y_on < 1e-2, y_on
     assert y_off > 0.5, y_off
     np.testing.assert_allclose(fh, f, rtol=1e-4)
+
+
+def test_shipped_compensating_configs_use_the_bias_observer(configs_dir):
+    """current_circle.yaml and sweep_current's compensating variant switch it on
+    explicitly (not only by the default)."""
+    cc = parse_yaml((configs_dir / "current_circle.yaml").read_text())
+    assert cc["design"]["bias_observer"]["enabled"] is True
+    sw = parse_yaml((configs_dir / "sweep_current.yaml").read_text())
+    comp = sw["variants"]["controller"]["compensating"]
+    assert comp["simulation.law"] == "feedforward_current"
+    assert comp["design.bias_observer.enabled"] is True
