@@ -3,8 +3,9 @@ docs/theory.md sec. 9): the certificate ``V_T = V1 + beta W_o`` along the run, t
 ultimate bound under a slowly turning current, and the current estimate against the
 observer's closed-form error.
 
-``beta = 2 beta_min`` is recomputed here from :func:`pfctl.current.region_constants` on
-verify's own sample (``verify.samples``, seed ``verify.seed + 1``), not taken from the run.
+``beta = 2 beta_min`` (and, with the force-bias observer, ``beta_b = 2 beta_b_min``, sec.
+9.11) is recomputed here from :func:`pfctl.current.region_constants` on verify's own sample
+(``verify.samples``, seed ``verify.seed + 1``), not taken from the run.
 """
 
 from __future__ import annotations
@@ -40,13 +41,23 @@ def observer_closed_form(observer, t, V_c0) -> np.ndarray:
     return g[:, None] * np.asarray(V_c0, float)
 
 
+def bias_error_squared(loop, sim: dict) -> np.ndarray:
+    """``|xi_b|^2 = |nu - nu_hat|^2 + |b - b_hat|^2`` per sample with the nominal model's
+    bias ``b = 0`` (sec. 9.11), from the recorded ``nu`` and ``xc``."""
+    law = loop.current_law
+    xc = np.asarray(sim["xc"], float)
+    e, g = law.bias.error(np.asarray(sim["nu"], float), xc[:, 6:9], xc[:, 9:12])
+    return np.sum(e * e, -1) + np.sum(g * g, -1)
+
+
 def check_current(spec, design, sim: dict, sim_attrs: dict) -> list[Check]:
     """The certificate and estimate checks of the current law: ``V_T`` along the run, the
     estimate, and the recorded ``V_T_dot`` against the recorded ``V_T`` (sec. 6.6's rule)."""
     v = spec.verify
     loop, law, rc, kmax = _law(spec, design, v.samples, v.seed + 1)
     r0 = law.sat.r0
-    beta = 2.0 * current_mod.beta_min(rc, law.observer)
+    weighted = current_mod.with_weights(loop.controller, law, rc)
+    beta, beta_b = weighted.beta, weighted.beta_b
     t = np.asarray(sim["t"], float)
     Vc = np.asarray(sim["Vc"], float)
     speed = np.linalg.norm(Vc, axis=-1)
@@ -57,7 +68,8 @@ def check_current(spec, design, sim: dict, sim_attrs: dict) -> list[Check]:
     detail = {"beta": beta, "beta_min": beta / 2, "current_max": r0,
               "current_speed_max": float(speed.max()), "current_rate": rate,
               "b1": rc.b1, "lam": rc.lam, "a_x": rc.a_x, "a_z": rc.a_z, "a_q": rc.a_q,
-              "G_max": rc.G_max, "kappa_max": kmax,
+              "G_max": rc.G_max, "kappa_max": kmax, "beta_b": beta_b,
+              "bias_observer": bool(law.bias is not None and law.bias.enabled),
               "estimate_final_error": float(err[-1]),
               "estimate_final_error_relative": float(err[-1] / max(speed[-1], 1e-12))}
     out = []
@@ -70,9 +82,10 @@ def check_current(spec, design, sim: dict, sim_attrs: dict) -> list[Check]:
     reasons = []
     if speed.max() > r0 * (1 + 1e-12):
         reasons.append(f"|V_c| = {speed.max():.3g} m/s > design.current_max = {r0:g} m/s")
-    if spec.simulation.plant.model != "nominal":
-        reasons.append("the truth plant (model error) is not covered by the current law's "
-                       "certificate")
+    truth = spec.simulation.plant.model != "nominal"
+    if truth and rate > 0:
+        reasons.append("the truth plant (model error) under a turning current is not "
+                       "covered by the current law's bounds")
     if lag:
         reasons.append("thruster lag is not covered")
     if rate > spec.design.current_rate_max * (1 + 1e-12):
@@ -86,10 +99,14 @@ def check_current(spec, design, sim: dict, sim_attrs: dict) -> list[Check]:
     if reasons:
         out.append(Check(name, FAIL, None, "-", "not certified: " + "; ".join(reasons),
                          detail))
+    elif truth:
+        out.append(_check_truth(loop, law, spec, design, sim, ok, v, detail, name))
     elif rate == 0:
         xi2 = (np.sum((np.asarray(sim["eta"])[:, :2] - np.asarray(sim["q_hat"])) ** 2, -1)
                + err**2)
         VTd = np.asarray(sim["V1dot"], float) - beta * xi2  # W_o' = -|xi|^2 (constant V_c)
+        if beta_b > 0:  # W_b' = -|xi_b|^2 (constant bias; f = 0 on the nominal model)
+            VTd = VTd - beta_b * bias_error_squared(loop, sim)
         scale = float(np.max(np.abs(VTd[ok]))) + 1e-300
         viol = VTd[ok] - v.rtol * scale
         j = int(np.argmax(viol))
@@ -99,9 +116,13 @@ def check_current(spec, design, sim: dict, sim_attrs: dict) -> list[Check]:
         good = viol[j] <= 0 and inside.all()
         out.append(Check(name, PASS if good else FAIL, float(-VTd[ok][j] / scale),
                          f"t={t[ok][j]:.1f} s",
-                         f"V_T_dot = V1dot - beta |xi|^2 <= {v.rtol:g} max|V_T_dot| at "
-                         f"{int(ok.sum())} samples (beta = 2 beta_min = {beta:.3g}, verify's "
-                         f"sample); {int((~inside).sum())} samples outside the region",
+                         f"V_T_dot = V1dot - beta |xi|^2"
+                         f"{' - beta_b |xi_b|^2' if beta_b > 0 else ''} <= {v.rtol:g} "
+                         f"max|V_T_dot| at {int(ok.sum())} samples (beta = 2 beta_min = "
+                         f"{beta:.3g}"
+                         f"{f', beta_b = 2 beta_b_min = {beta_b:.3g}' if beta_b > 0 else ''}"
+                         f", verify's sample); {int((~inside).sum())} samples outside the "
+                         f"region",
                          detail))
     else:
         ub = ultimate_bound_nested(loop, law, spec, spec.design.current_rate_max, v)
@@ -132,10 +153,118 @@ def check_current(spec, design, sim: dict, sim_attrs: dict) -> list[Check]:
 
         from .lyapunov import check_derivative
 
-        c = check_derivative({**sim, "V1": sim["V_T"], "V1dot": sim["V_T_dot"]},
-                             v.derivative_rtol)
+        rec = {**sim, "V1": sim["V_T"], "V1dot": sim["V_T_dot"]}
+        sat_idx = np.flatnonzero(np.asarray(sim["saturated"], bool))
+        # Under thrust saturation the bias observer's error (tau - tau_cmd enters nu_dot,
+        # not its model) moves with every change of the allocation's active set, which the
+        # integrator steps across; beta_b W_b makes that visible in V_T. The recorded V_T
+        # is checked after the last saturated sample (its rate is exact everywhere).
+        i0 = int(sat_idx[-1]) + 3 if sat_idx.size else 0
+        if 0 < i0 < len(t) - 5:
+            n = len(t)
+            rec = {k: (val[i0:] if isinstance(val, np.ndarray) and val.shape[:1] == (n,)
+                       else val) for k, val in ((k, np.asarray(x) if isinstance(x, list)
+                                                 else x) for k, x in rec.items())}
+        c = check_derivative(rec, v.derivative_rtol)
+        if 0 < i0 < len(t) - 5:
+            c = replace(c, summary=c.summary + f" (after the last saturated sample, "
+                        f"t >= {t[i0]:.1f} s)")
         out.append(replace(c, name="V_T_dot vs numerical derivative"))
     return out
+
+
+def _check_truth(loop, law, spec, design, sim, ok, v, detail, name) -> Check:
+    """Truth plant, constant current: the a posteriori residual bound of sec. 9.11."""
+    t = np.asarray(sim["t"], float)
+    y1 = np.asarray(sim["errors"])[:, 1]
+    V1 = np.asarray(sim["V1"], float)
+    ub = residual_bound(loop, law, spec, design, sim, ok, v)
+    detail.update({k: val for k, val in ub.items() if k != "entry"})
+    if ub.get("entry") is None:
+        return Check(name, FAIL, None, "-", "not certified: truth plant, and no finite "
+                     "residual level that the run enters (sec. 9.11)", detail)
+    after = slice(ub["entry"], None)
+    ymax = float(np.max(np.abs(y1[after])))
+    v1max = float(np.max(V1[after]))
+    detail.update(entry_time=float(t[ub["entry"]]), max_abs_y1_after_entry=ymax)
+    good = v1max <= ub["V_res"] * (1 + v.rtol) and ymax <= ub["y1_max"]
+    return Check(name, BOUNDED if good else FAIL, float((ub["y1_max"] - ymax) / ub["y1_max"]),
+                 f"t>={t[ub['entry']]:.1f} s",
+                 f"truth plant: ultimately |y1| <= {ub['y1_max']:.3g} m (residual force "
+                 f"after the bias estimate |P^1/2 d| <= {ub['d_P']:.3g}, a posteriori from "
+                 f"t = {ub['start_time']:.0f} s; V1 <= {ub['V_res']:.3g} m^2 from t = "
+                 f"{t[ub['entry']]:.0f} s); run: max |y1| {ymax:.3g} m", detail)
+
+
+def residual_bound(loop, law, spec, design, sim, ok, v, rounds: int = 6) -> dict:
+    """Truth plant, constant current (sec. 9.11): the level ``V_res`` outside which
+    ``V1_dot <= -b1 X^2 - lam Z^2 + c_X X + c_Z Z < 0``, with ``c_X = a_x V~u + a_q
+    |Vu_dot|``, ``c_Z = a_z V~u + 2 mu d_P``; ``V~u = |V_c - Vu|``, ``|Vu_dot| <= k2 |q~|``
+    and ``d_P = |P^1/2 (d - M^-1 S(M b_hat))|``, ``d = nu_dot_plant(tau) -
+    nu_dot_model(tau_cmd)`` (:func:`pfctl.verify.lyapunov.mismatch_vectors`; the model
+    error with the same force on both sides) minus the bias the law removes: the mismatch
+    left after the bias estimate, which is what ``V1_dot`` sees (``tau_cmd = B_u u -
+    S(M b_hat)``, sec. 9.11). All maxima
+    over the samples from a start time on (a posteriori, like sec. 6.5's ``d_P``). For each
+    start (0, 1/4, 1/2 of the run, the steady window's start) with every later sample
+    usable, the region ``|y1| <= R`` is nested on the level (``R`` -> ``sqrt(2 V_res)``,
+    maxima from the entry on); the smallest level the run enters is returned (``entry``:
+    its first sample index, None if none)."""
+    from .lyapunov import mismatch_vectors
+
+    ctrl = loop.controller
+    t = np.asarray(sim["t"], float)
+    n = len(t)
+    w, U = np.linalg.eigh(ctrl.P)
+    Ph = U @ np.diag(w**0.5) @ U.T
+    d = mismatch_vectors(spec, sim, design.p_range)
+    if law.bias is not None and law.bias.enabled:
+        ves = ctrl.vessel
+        f_u = law.bias.saturate(np.asarray(sim["xc"], float)[:, 9:12] @ ves.M.T)
+        d = d - f_u @ ves.Minv.T
+    dP = np.linalg.norm(d @ Ph.T, axis=1)
+    Vt = np.linalg.norm(np.asarray(sim["Vc"]) - np.asarray(sim["Vc_used"]), axis=1)
+    Vd = law.observer.k2 * np.linalg.norm(np.asarray(sim["eta"])[:, :2]
+                                          - np.asarray(sim["q_hat"]), axis=1)
+    V1 = np.asarray(sim["V1"], float)
+    err = np.asarray(sim["errors"])
+    inside = (np.abs(err[:, 1]) <= spec.design.R_y) & (np.abs(err[:, 0]) <= spec.design.R_s)
+    usable = ok & inside
+    bad_after = np.cumsum(~usable[::-1])[::-1]  # unusable samples from i on
+    kmax = current_mod.kappa_max(loop.path)
+    cache: dict = {}
+
+    def rc_of(R):
+        if R not in cache:
+            cache[R] = current_mod.region_constants(ctrl, law, R, spec.design.R_s, kmax,
+                                                    v.samples, v.seed + 1)
+        return cache[R]
+
+    starts = sorted({int(np.searchsorted(t, x)) for x in
+                     (0.0, t[-1] / 4, t[-1] / 2, max(t[-1] - 300.0, 0.0))})
+    best: dict = {"entry": None, "start_time": None}
+    for i0 in starts:
+        if i0 >= n or bad_after[i0] > 0:
+            continue
+        R, start, levels = float(spec.design.R_y), i0, []
+        for _ in range(rounds):
+            rc = rc_of(R)
+            sel = slice(start, None)
+            cX = rc.a_x * Vt[sel].max() + rc.a_q * Vd[sel].max()
+            cZ = rc.a_z * Vt[sel].max() + 2.0 * ctrl.mu * dP[sel].max()
+            lev = current_mod.residual_level(rc, cX, cZ, ctrl.mu)
+            below = np.flatnonzero(V1[start:] <= lev["V_res"])
+            if lev["y1_max"] > R or below.size == 0:
+                break
+            levels.append(lev["y1_max"])
+            cand = dict(lev, R_y=R, entry=start + int(below[0]), start_time=float(t[i0]),
+                        d_P=float(dP[sel].max()), V_tilde_u_max=float(Vt[sel].max()))
+            if best["entry"] is None or cand["y1_max"] < best["y1_max"]:
+                best = dict(cand, nested_levels=list(levels))
+            if lev["y1_max"] > 0.95 * R:
+                break
+            R, start = lev["y1_max"], cand["entry"]
+    return best
 
 
 def _check_estimate(law, sim, t, Vc, err, rate, speed, rtol, detail) -> Check:
