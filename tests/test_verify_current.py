@@ -62,10 +62,16 @@ def test_current_circle_passes_from_the_cli(cli, configs_dir, tmp_path):
     est = next(c for c in v["checks"] if c["name"] == "current estimate")
     assert est["detail"]["estimate_final_error"] < 1e-4
     traj = hdf5.read_sim(out / "sim.h5")
-    assert traj.xc.shape[1] == 6 and traj.Vc_hat.shape == (len(traj.t), 2)  # s, k0, obs
+    # s, k0, the current observer (4), the bias observer's nu_hat (3) and f_hat (3)
+    assert traj.xc.shape[1] == 12 and traj.Vc_hat.shape == (len(traj.t), 2)
     assert traj.attrs["integrator_rhs"] == "reference"
-    np.testing.assert_array_equal(traj.xc[:, 4:], traj.Vc_hat)
+    np.testing.assert_array_equal(traj.xc[:, 4:6], traj.Vc_hat)
     np.testing.assert_array_equal(traj.xc[0, 2:4], traj.eta[0, :2])  # q_hat(0) = q(0)
+    np.testing.assert_array_equal(traj.xc[0, 6:9], traj.nu[0])  # nu_hat(0) = nu(0)
+    # nominal plant: no bias, and the estimate stays at 0 (to the integrator's error)
+    assert np.max(np.abs(traj.xc[:, 9:] / traj.attrs["tau_max"])) < 1e-6
+    c = next(c for c in v["checks"] if c["name"].startswith("V_T along"))
+    assert c["detail"]["bias_observer"] and c["detail"]["beta_b"] > 0
 
 
 def test_current_circle_final_error_and_force(make_spec, base, design):
@@ -199,7 +205,8 @@ def test_one_state_is_one_row_and_batches_equal_single_runs(make_spec, base, des
     rng = np.random.default_rng(4)
     X = loop.initial_state(np.array([[-650.0, 0.0, 0.0], [-600.0, 40.0, 0.5]]),
                            np.array([[2.0, 0.0, 0.0], [1.8, 0.1, 0.01]]))
-    X[:, loop.ix_obs] += rng.normal(0, [5, 5, 0.2, 0.2], (2, 4))
+    X[:, loop.ix_obs] += rng.normal(0, [5, 5, 0.2, 0.2, 0.05, 0.05, 1e-3, 1e-3, 1e-3, 1e-4],
+                                    (2, 10))  # q_hat, V_hat, nu_hat, b_hat
     rows = loop.rhs(X)
     for k in range(2):
         np.testing.assert_allclose(loop.take(np.array([k])).rhs(X[k]), rows[k], rtol=1e-12,
@@ -209,3 +216,30 @@ def test_one_state_is_one_row_and_batches_equal_single_runs(make_spec, base, des
         single = simulate(s, design)
         np.testing.assert_allclose(tr.eta, single.eta, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(tr.Vc_hat, single.Vc_hat, rtol=1e-6, atol=1e-8)
+
+
+def test_truth_plant_is_bounded_by_the_residual_after_the_bias_estimate(make_spec, base,
+                                                                         design):
+    """Truth plant with model errors, constant current (sec. 9.11): verify says `bounded`
+    with the a posteriori residual level, the run stays below it, and the residual is the
+    one left after the bias estimate: without the observer (the mutation) the measured
+    mismatch d_P is far larger and the level with it."""
+    out = {}
+    for on in (True, False):
+        d = copy.deepcopy(base)
+        d["design"]["bias_observer"]["enabled"] = on
+        d["simulation"]["t_final"] = 900.0
+        d["simulation"]["plant"] = {"model": "truth", "M_scale": [1.15, 0.85, 1.2],
+                                    "D_scale": [0.8, 1.2, 0.9],
+                                    "current": {"speed": 0.4, "direction_deg": 200.0}}
+        traj, checks, status = run_and_verify(make_spec(d), design)
+        c = checks["V_T along trajectory (current law)"]
+        out[on] = (status, c, traj)
+    status, c, traj = out[True]
+    assert status == "bounded", c.summary
+    det = c.detail
+    assert det["max_abs_y1_after_entry"] <= det["y1_max"]
+    assert np.max(np.abs(traj.errors[traj.t >= 600, 1])) < 0.05  # the observer's effect
+    off = out[False][1].detail
+    assert off["d_P"] > 20 * det["d_P"], (off["d_P"], det["d_P"])
+    assert np.max(np.abs(out[False][2].errors[traj.t >= 600, 1])) > 0.1
