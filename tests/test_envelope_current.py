@@ -55,6 +55,14 @@ def test_force_split_reproduces_the_current_law(cur):
     cd = np.stack(claw.frame(sig["psi_c"], Vd[:, 0], Vd[:, 1]), -1)
     f = f0 + np.einsum("ntj,nj->nt", Hp, z) + z[:, :1] * cz + np.einsum("ntk,nk->nt", Gf, cd)
     assert np.allclose(f, f_ref, rtol=1e-9, atol=1e-9 * np.abs(f_ref).max())
+    # the bias observer's subtracted force -S(M b_hat) is exactly the extra force term
+    b_hat = rng.uniform(-1, 1, (400, 3)) * np.array([0.3, 0.1, 0.003])
+    sig_b = C.command(m.ctrl, claw, eta, nu, s, eta[:, :2] - q_t, V_hat, path, grad=False,
+                      nu_hat=nu, b_hat=b_hat)
+    if claw.bias is not None and claw.bias.enabled:
+        assert np.allclose(sig_b["tau_cmd"] - sig["tau_cmd"], -sig_b["f_u"], rtol=1e-9,
+                           atol=1e-9 * np.abs(sig["tau_cmd"]).max())
+        assert np.all(np.abs(sig_b["f_u"]) <= claw.bias.f1 * (1 + 1e-12))
     # mutation: without the Vu_dot part the split misses the command
     f_wo = f - np.einsum("ntk,nk->nt", Gf, cd)
     assert not np.allclose(f_wo, f_ref, rtol=1e-9, atol=1e-9 * np.abs(f_ref).max())

@@ -51,8 +51,9 @@ def recheck(env: CurrentEnvelope, design, vessel, path, law, allocator=None,
         segs = np.flatnonzero(np.isclose(path.k, kappa))
         for boundary in (True, False):
             n = samples
-            zeta = _ball(rng, n, 10, boundary)
-            if boundary:  # a third with the estimate converged (xi = 0): the box's case
+            nb = 6 if env.beta_b > 0 else 0   # the bias observer's errors (e, g) per axis
+            zeta = _ball(rng, n, 10 + nb, boundary)
+            if boundary:  # a third with the estimates converged (xi = 0): the box's case
                 k3 = n // 3
                 zeta[:k3, 6:] = 0.0
                 zeta[:k3] /= np.linalg.norm(zeta[:k3], axis=1, keepdims=True)
@@ -76,7 +77,15 @@ def recheck(env: CurrentEnvelope, design, vessel, path, law, allocator=None,
                                                                         V_hat[:, 1])], -1)
             eta, nu = state_from_errors(claw, path, s, s1, y1, e, z, Vu)
             q_hat = eta[:, :2] - q_t
-            sig = current_mod.command(ctrl, claw, eta, nu, s, q_hat, V_hat, path, grad=False)
+            e_b = g_b = np.zeros((n, 3))
+            if nb:
+                wb, Pbmh = np.sqrt(c / env.beta_b), _sqrtm_inv(env.Pb)
+                xb = [wb * np.stack([zeta[:, 10 + i], zeta[:, 13 + i]], -1) @ Pbmh.T
+                      for i in range(3)]
+                e_b = np.stack([x[:, 0] for x in xb], -1)
+                g_b = np.stack([x[:, 1] for x in xb], -1)
+            sig = current_mod.command(ctrl, claw, eta, nu, s, q_hat, V_hat, path, grad=False,
+                                      nu_hat=nu - e_b, b_hat=-g_b)
             res["errors_mismatch"] = max(res["errors_mismatch"], float(np.max(np.abs(
                 np.stack([sig["s1"] - s1, sig["y1"] - y1, sig["e"] - e])))))
             tau_cmd = sig["tau_cmd"]
@@ -97,8 +106,10 @@ def recheck(env: CurrentEnvelope, design, vessel, path, law, allocator=None,
             x_dot = (x_dot[0] + cs_t, x_dot[1] + cy_t, x_dot[2])
             V1dot = current_mod.V1_along(ctrl, claw, sig, x_dot, nu_dot, sig["s_dot"])
             xi2 = np.sum(q_t**2 + V_t**2, -1)
-            VTd = V1dot - beta * xi2
-            V_T = current_mod.V1(ctrl, claw, sig) + beta * env.W_o(q_t, V_t)
+            # constant currents and, on the nominal model, the bias 0: W' = -|xi|^2
+            VTd = V1dot - beta * xi2 - env.beta_b * np.sum(e_b**2 + g_b**2, -1)
+            V_T = (current_mod.V1(ctrl, claw, sig) + beta * env.W_o(q_t, V_t)
+                   + env.beta_b * env.W_b(e_b, g_b))
             res["V_T_relative_error"] = max(res["V_T_relative_error"], float(
                 np.max(np.abs(V_T - c * np.sum(zeta**2, axis=1)))) / c)
             key = "boundary_V_T_dot_max" if boundary else "interior_V_T_dot_max"
@@ -133,4 +144,9 @@ def run_V_T(env: CurrentEnvelope, sim: dict) -> np.ndarray:
     position and current and the observer's states (not the recorded ``V_T``)."""
     q_t = np.asarray(sim["eta"], float)[:, :2] - np.asarray(sim["q_hat"], float)
     V_t = np.asarray(sim["Vc"], float) - np.asarray(sim["Vc_hat"], float)
-    return np.asarray(sim["V1"], float) + env.beta * env.W_o(q_t, V_t)
+    out = np.asarray(sim["V1"], float) + env.beta * env.W_o(q_t, V_t)
+    if env.beta_b > 0:  # the bias observer's errors from its states (bias 0: nominal)
+        xc = np.asarray(sim["xc"], float)
+        out = out + env.beta_b * env.W_b(np.asarray(sim["nu"], float) - xc[:, 6:9],
+                                         -xc[:, 9:12])
+    return out

@@ -54,6 +54,12 @@ class CurrentEnvelope(Envelope):
     """``sup |q~|`` on the set [m], ``sqrt(c (P_o^-1)_11 / beta)``."""
     estimate_max: float = 0.0
     """``sup |Vu|`` on the set [m/s] (:func:`estimate_radius`), the disk the bound covers."""
+    beta_b: float = 0.0
+    """Weight of the bias observer's ``W_b`` in ``V_T`` (sec. 9.11; 0: no bias observer)."""
+    Pb: np.ndarray = field(default_factory=lambda: np.eye(2), repr=False)
+    bias_force_max: tuple = (0.0, 0.0, 0.0)
+    """``sup |S(M b_hat)|`` per body axis on the set [N, N, N m] (:func:`bias_force_bound`),
+    the extra force of :mod:`.extra` the bound adds."""
 
     @property
     def observer_error_max(self) -> float:
@@ -72,6 +78,12 @@ class CurrentEnvelope(Envelope):
         P = self.Po
         q_t, V_t = np.asarray(q_t, float), np.asarray(V_t, float)
         return np.sum(P[0, 0] * q_t**2 + 2 * P[0, 1] * q_t * V_t + P[1, 1] * V_t**2, -1)
+
+    def W_b(self, e, g):
+        """``sum_i (e_i, g_i) P_b (e_i, g_i)^T`` of the bias observer's errors (..., 3)."""
+        P = self.Pb
+        e, g = np.asarray(e, float), np.asarray(g, float)
+        return np.sum(P[0, 0] * e**2 + 2 * P[0, 1] * e * g + P[1, 1] * g**2, -1)
 
     def estimate_age(self, share: float = 0.5) -> float:
         """Time [s] after which an estimate started at zero (``V~(0) = V_c``,
@@ -98,7 +110,8 @@ class CurrentEnvelope(Envelope):
         out.update(
             lyapunov="V_T = V1 + beta W_o (docs/theory.md sec. 9.5); level is V_T's",
             beta=self.beta, current_max=self.current_max, q_tilde_max=self.q_tilde_max,
-            estimate_max=self.estimate_max,
+            estimate_max=self.estimate_max, beta_b=self.beta_b,
+            bias_force_max=list(self.bias_force_max),
             observer_assumption=("box and per_axis: the estimate has converged at the start "
                                  "(W_o = 0), any constant current up to current_max; "
                                  "a start with observer error xi is inside iff "
@@ -240,14 +253,28 @@ def estimate_radius(claw, c: float, beta: float, Po) -> float:
     return float(min(claw.sat.r1, claw.sat.r0 + v))
 
 
+def bias_force_bound(claw, ctrl, c: float) -> np.ndarray:
+    """``sup |S(M b_hat)_i|`` on ``{V_T <= c}`` per body axis [N, N, N m] (0 without an
+    enabled bias observer): on the nominal model the bias is 0, so ``M b_hat = -M g`` with
+    ``|g| <= sqrt(c (P_b^-1)_22 / beta_b)``; ``|S_i| <= min(|f_hat_i|, f1_i)``."""
+    bo = claw.bias
+    if bo is None or not bo.enabled or not claw.beta_b > 0:
+        return np.zeros(3)
+    g = np.sqrt(c * np.linalg.inv(bo.P)[1, 1] / claw.beta_b)
+    return np.minimum(np.linalg.norm(ctrl.vessel.M, axis=1) * g, bo.f1)
+
+
 def compute(design, spec, vessel, path, law, allocator=None, n: int = 21,
             limits: dict | None = None, tau_extra=None) -> CurrentEnvelope:
     """The envelope of the current law (see the module docstring); ``limits``: stored
     result (no search); ``tau_extra``: a further bounded force per body axis [N, N, N m]."""
     m = _model(design, vessel, law, allocator)
-    if tau_extra is not None:
-        m = replace(m, tau_extra=np.asarray(tau_extra, float))
+    extra0 = np.zeros(3) if tau_extra is None else np.asarray(tau_extra, float)
     claw = law_of(spec, design, m.ctrl, path)
+
+    def m_at(cc):  # the bias observer's subtracted force enters as an extra force
+        return replace(m, tau_extra=extra0 + bias_force_bound(claw, m.ctrl, cc))
+
     Po, beta, k2 = claw.observer.P, float(claw.beta), claw.observer.k2
     curv = tuple(float(k) for k in np.unique(np.asarray(path.k, float)))
     memo: dict = {}
@@ -255,7 +282,8 @@ def compute(design, spec, vessel, path, law, allocator=None, n: int = 21,
     def bounds(cc, nn=n):
         if (cc, nn) not in memo:
             vd = k2 * q_tilde_max(cc, beta, Po)
-            memo[(cc, nn)] = [_grid_bound(m, claw, cc, k, nn, vd, N_C if nn == n else 5,
+            memo[(cc, nn)] = [_grid_bound(m_at(cc), claw, cc, k, nn, vd,
+                                          N_C if nn == n else 5,
                                           estimate_radius(claw, cc, beta, Po))
                               for k in curv]
         return memo[(cc, nn)]
@@ -296,7 +324,9 @@ def compute(design, spec, vessel, path, law, allocator=None, n: int = 21,
         thrust_bound_estimate=tb, thrust_bound_method="lipschitz_estimate",
         P=np.asarray(P, float), mu=mu, claw=claw, beta=beta, Po=Po,
         current_max=float(claw.sat.r0), q_tilde_max=q_tilde_max(c, beta, Po),
-        estimate_max=estimate_radius(claw, c, beta, Po))
+        estimate_max=estimate_radius(claw, c, beta, Po), beta_b=float(claw.beta_b),
+        Pb=claw.bias.P if claw.bias is not None else np.eye(2),
+        bias_force_max=tuple(float(v) for v in bias_force_bound(claw, m.ctrl, c)))
     if not c > 0:
         return env
     box, f, k = start_box(env, path, env.box, ratio=_start_ratio(env, path))
@@ -365,13 +395,18 @@ def _start_ratio(env: CurrentEnvelope, path):
     return ratio
 
 
-def start_V_T(env: CurrentEnvelope, path, eta, nu, V_c, q_hat=None, V_hat=None) -> float:
+def start_V_T(env: CurrentEnvelope, path, eta, nu, V_c, q_hat=None, V_hat=None,
+              nu_hat=None, b_hat=None) -> float:
     """``V_T`` of a start [m^2]: errors at the closest point with the law's estimate
-    ``Vu = S(V_hat)``; by default as the simulation starts (``q_hat = q``, ``V_hat = 0``)."""
+    ``Vu = S(V_hat)``; by default as the simulation starts (``q_hat = q``, ``V_hat = 0``,
+    ``nu_hat = nu``, ``b_hat = 0``; the nominal model's bias is 0)."""
     eta, nu = np.asarray(eta, float), np.asarray(nu, float)
     q_hat = eta[:2] if q_hat is None else np.asarray(q_hat, float)
     V_hat = np.zeros(2) if V_hat is None else np.asarray(V_hat, float)
     Vu = np.array([float(v) for v in env.claw.sat.apply(V_hat[0], V_hat[1])])
     s1, y1, psi_f, z, psi_c = errors_at_closest(env.claw, path, eta, nu, Vu)
     V1 = env.V1_at(s1, y1, psi_f, z, psi_c, Vu)
-    return float(V1[0] + env.beta * env.W_o(eta[:2] - q_hat, np.asarray(V_c, float) - V_hat))
+    e_b = np.zeros(3) if nu_hat is None else nu - np.asarray(nu_hat, float)
+    g_b = np.zeros(3) if b_hat is None else -np.asarray(b_hat, float)
+    return float(V1[0] + env.beta * env.W_o(eta[:2] - q_hat, np.asarray(V_c, float) - V_hat)
+                 + env.beta_b * env.W_b(e_b, g_b))
