@@ -207,7 +207,8 @@ def test_verify_reports_the_envelope_of_current_circle(cur):
     assert b["recheck"]["ok"] and b["recheck"]["saturated"] == 0
     run = b["run"]
     assert 0 < run["enters_envelope_at"] < spec.simulation.t_final
-    assert run["saturated_samples"] == 0 and run["V1_max_rise"] <= 0
+    assert run["saturated_samples"] == 0
+    assert run["V1_max_rise"] <= spec.verify.rtol * cur["env"].level
     VT = CC.run_V_T(cur["env"], tr.data)
     assert np.allclose(VT, tr["V_T"], rtol=1e-9, atol=1e-9 * cur["env"].level)
     assert b["start_V_T"] == pytest.approx(VT[0], rel=1e-6)

@@ -296,7 +296,10 @@ def verify_block(design, spec, sim: dict | None = None, env: Envelope | None = N
         block["run"] = dict(enters_envelope_at=float(sim["t"][i]), start_V1=float(V1[0]),
                             saturated_samples=n_sat, thrust_over_limit=over,
                             thrust_peak_fraction=peak, V1_max_rise=rise)
-        if n_sat or over or rise > 1e-9 * max(float(V1[i]), 1e-300):
+        # V_T's observer terms carry the integrator's error times beta: the current law's
+        # rise is judged with verify.rtol (as verify's V_T check), V1's with 1e-9
+        tol = spec.verify.rtol if is_current else 1e-9
+        if n_sat or over or rise > tol * max(float(V1[i]), 1e-300):
             status = "fail"
             problems.append(f"inside the envelope from t = {float(sim['t'][i]):.1f} s but "
                             f"{n_sat} saturated samples, thrust at a limit {over}, "
