@@ -210,3 +210,19 @@ def test_idle_thrusters_on_a_straight_path_are_named(tmp_path):
     checks, _, _ = _run(tmp_path, "straight_line", one)
     chk = checks["thruster lag (not certified)"]
     assert chk.status == "bounded" and "idles on the path" in chk.summary
+
+
+def test_truth_plant_or_current_is_not_covered_by_the_lag_certificate(tmp_path):
+    """The linearization is of the design model at the path: with the truth plant or a
+    current (the path point is then not an equilibrium) a lagged run is named not covered
+    (it used to pass: the check looked at the controller only)."""
+    def truth_current(d):
+        d["vessel"]["thruster_time_constant"] = 1.0
+        d["simulation"]["t_final"] = 40.0
+        d["simulation"]["plant"] = {"model": "truth", "M_scale": [1.15, 0.85, 1.1],
+                                    "D_scale": [0.85, 1.2, 0.9],
+                                    "current": {"speed": 0.2, "direction_deg": 30.0}}
+    checks, _, _ = _run(tmp_path, "paper_circle", truth_current)
+    assert "thruster lag certificate" not in checks
+    chk = checks["thruster lag (not certified)"]
+    assert chk.status == "bounded" and "truth plant" in chk.summary

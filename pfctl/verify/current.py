@@ -154,21 +154,16 @@ def check_current(spec, design, sim: dict, sim_attrs: dict) -> list[Check]:
         from .lyapunov import check_derivative
 
         rec = {**sim, "V1": sim["V_T"], "V1dot": sim["V_T_dot"]}
-        sat_idx = np.flatnonzero(np.asarray(sim["saturated"], bool))
+        sat = np.asarray(sim["saturated"], bool)
         # Under thrust saturation the bias observer's error (tau - tau_cmd enters nu_dot,
         # not its model) moves with every change of the allocation's active set, which the
-        # integrator steps across; beta_b W_b makes that visible in V_T. The recorded V_T
-        # is checked after the last saturated sample (its rate is exact everywhere).
-        i0 = int(sat_idx[-1]) + 3 if sat_idx.size else 0
-        if 0 < i0 < len(t) - 5:
-            n = len(t)
-            rec = {k: (val[i0:] if isinstance(val, np.ndarray) and val.shape[:1] == (n,)
-                       else val) for k, val in ((k, np.asarray(x) if isinstance(x, list)
-                                                 else x) for k, x in rec.items())}
-        c = check_derivative(rec, v.derivative_rtol)
-        if 0 < i0 < len(t) - 5:
-            c = replace(c, summary=c.summary + f" (after the last saturated sample, "
-                        f"t >= {t[i0]:.1f} s)")
+        # integrator steps across; beta_b W_b makes that visible in V_T. The saturated
+        # stretches and 3 samples either side are left out (the rate is exact everywhere).
+        skip = np.convolve(sat.astype(float), np.ones(7), mode="same") > 0
+        c = check_derivative(rec, v.derivative_rtol, skip=skip)
+        if skip.any():
+            c = replace(c, summary=c.summary + f" (saturated stretches +-3 samples left out: "
+                        f"{int(skip.sum())} samples)")
         out.append(replace(c, name="V_T_dot vs numerical derivative"))
     return out
 

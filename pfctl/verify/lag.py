@@ -33,7 +33,9 @@ def check_thruster_lag(spec, design, ves, law, path, sim: dict, sim_attrs: dict)
 
     ``fail`` ("refused") for ``T > T_lag_max`` or a failed recheck; ``bounded`` and named
     "not certified" where the certificate does not apply: unequal time constants, another
-    law or controller (no whole-loop linearization), a sampled-data run (not combined with
+    law or controller (no whole-loop linearization), the truth plant or a current (the
+    linearization is of the design model, and with a current the path point is not an
+    equilibrium), a sampled-data run (not combined with
     the hold), a thruster idle on the path (the
     thrust curve ``K |n| n`` is flat at ``n = 0``: no linearization) or saturated there.
     """
@@ -55,6 +57,11 @@ def check_thruster_lag(spec, design, ves, law, path, sim: dict, sim_attrs: dict)
         return uncovered("unequal time constants (the certificate is for a common one)")
     if not whole:
         return uncovered("the whole-loop linearization is of the feedforward Kaminer law")
+    plant = s_sim.plant
+    if plant.model != "nominal" or plant.current.speed > 0:
+        return uncovered("the linearization is of the design model without current; this run "
+                         f"has the {plant.model} plant and a {plant.current.speed:g} m/s "
+                         "current (with a current the path is not an equilibrium)")
     if s_sim.sample_time > 0:
         return uncovered("a sampled-data run: the lag certificate is for the continuous law "
                          "and is not combined with the hold")
@@ -92,6 +99,8 @@ def check_thruster_lag(spec, design, ves, law, path, sim: dict, sim_attrs: dict)
                      if T > T_max else f"T = {T:g} s", "refused: " + what, detail)
     return Check(NAME, PASS, float(T_max - T), f"T = {T:g} s",
                  what + "; certified locally: exponential stability of the lagged loop near "
-                 "the path (smallest thrust on the path "
+                 "the path, and of the unforced velocity-error loop with the lag over the "
+                 "design range (the feedforward's own lag enters as a disturbance, measured "
+                 "in d) (smallest thrust on the path "
                  f"{op['min_fraction']:.3g} f_max); away from it the run is checked as "
                  "bounded ('V1 along trajectory', lag force error in d)", detail)

@@ -151,6 +151,11 @@ def linear_ultimate_bound(spec, design, sim: dict, d: np.ndarray, ok: np.ndarray
         bound = max(bound, float(g[:3] @ d_tail + g[3] * cur))
     out = {"y1_linear_bound": bound, "linear_peak_gains": gains,
            "tail_mismatch_max": d_tail.tolist(), "tail_start": float(t[tail][0])}
+    if spec.simulation.sample_time > 0:
+        # The reconstruction xi' = A xi + w is exact only with the loop's own s_dot; a
+        # sampled run holds it between samples, so the a posteriori bound is not offered.
+        out["y1_tail_bound_note"] = "not computed for a sampled-data run (held s_dot)"
+        return out
     whole_tail = t >= t[-1] - TAIL_FRACTION * (t[-1] - t[0])
     out.update(tail_bound(loop, spec, sim, d, whole_tail, ves, design.p_range, jac))
     return out

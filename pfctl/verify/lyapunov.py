@@ -351,13 +351,15 @@ def mean_step(sim_attrs: dict | None) -> float:
     return t_end / (nfev / 6.0)
 
 
-def check_derivative(sim: dict, rtol: float, sim_attrs: dict | None = None) -> Check:
+def check_derivative(sim: dict, rtol: float, sim_attrs: dict | None = None,
+                     skip: np.ndarray | None = None) -> Check:
     """Recorded ``V1dot`` against the recorded ``V1``: over every pair of sample intervals,
     ``V1(t_k+1) - V1(t_k-1)`` against Simpson's rule on ``V1dot`` (docs/theory.md sec. 6.6).
 
     The integral form of a numerical derivative: Simpson's error is ``h^5/90 |d5 V1|``,
     where a central difference errs by ``h^2/6 |d3 V1|``, which at 2 Hz is a few per cent
-    wherever ``V1dot`` turns within seconds (bounded runs with a current).
+    wherever ``V1dot`` turns within seconds (bounded runs with a current). ``skip``: samples
+    the caller leaves out (boolean, one per sample).
     """
     name = "V1dot vs numerical derivative"
     t, V1, V1dot = sim["t"], sim["V1"], sim["V1dot"]
@@ -392,6 +394,8 @@ def check_derivative(sim: dict, rtol: float, sim_attrs: dict | None = None) -> C
         hi = np.searchsorted(tk, t + w, side="right")
         edge |= hi > lo
     use = ~edge
+    if skip is not None:
+        use &= ~np.asarray(skip, bool)
     use[[0, -1]] = False
     # Relative to the local size of V1dot (a window of +-2.5 s, >= 5 samples), so that a zero
     # crossing of V1dot does not count as a large relative error.
