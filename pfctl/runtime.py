@@ -414,10 +414,26 @@ class ExportedController:
                 out[j, i], out[j, 2 + i] = x[0], x[1]
         return out.reshape(np.shape(xc)[:-1] + (4,))
 
-    def init(self, eta) -> np.ndarray:
-        """``xc`` at the start, as ``pfctl_init``: ``s`` at the closest path point, the
-        heading branch ``k0 = floor((psi0 - psi_c_lift(s) + pi) / (2 pi))``."""
-        eta = np.asarray(eta, float)
+    def init(self, eta, nu) -> np.ndarray:
+        """``xc`` at the start, as ``pfctl_init(eta, nu, xc)``.
+
+        Parameters
+        ----------
+        eta : array_like, (3,)
+            First measured ``[x, y, psi]`` [m, m, rad] (NED, continuous heading).
+        nu : array_like, (3,)
+            First measured ``[u, v, r]`` through the water [m/s, m/s, rad/s].
+
+        Returns
+        -------
+        numpy.ndarray, (n_states,)
+            ``s`` at the closest path point, the heading branch
+            ``k0 = floor((psi0 - psi_c_lift(s) + pi) / (2 pi))``; for
+            ``feedforward_current`` also ``q_hat = eta[:2]``, ``V_hat = 0``,
+            ``nu_hat = nu`` (0 if ``nu`` is not finite) and ``b_hat = 0``. Other laws do
+            not use ``nu``. A non-finite position gives zeros.
+        """
+        eta, nu = np.asarray(eta, float), np.asarray(nu, float)
         xc = np.zeros(len(self.doc["states"]))
         if not np.all(np.isfinite(eta[:2])):
             return xc
@@ -445,4 +461,6 @@ class ExportedController:
             xc[1] = np.floor((eta[2] - self.heading_lift(xc[0]) + np.pi) / (2.0 * np.pi))
         if self.doc["law"] == "feedforward_current":
             xc[2:4] = eta[:2]
+            if np.all(np.isfinite(nu)):
+                xc[6:9] = nu  # the bias observer starts without error
         return xc

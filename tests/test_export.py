@@ -35,14 +35,14 @@ HARNESS = r"""
 
 /* stdin: records of doubles; stdout: records of doubles. Modes:
  * law:  eta[3] nu[3] xc[NX]        -> tau[3] xc_dot[NX] code
- * init: eta[3]                     -> xc[NX]
+ * init: eta[3] nu[3]               -> xc[NX]
  * step: dt eta[3] nu[3] xc[NX]     -> xc[NX] tau[3] code */
 int main(int argc, char **argv)
 {
     double in[7 + PFCTL_NX], out[4 + PFCTL_NX];
     const char *mode = argc > 1 ? argv[1] : "law";
     size_t nin = strcmp(mode, "law") == 0 ? 6 + PFCTL_NX
-                 : (strcmp(mode, "init") == 0 ? 3 : 7 + PFCTL_NX);
+                 : (strcmp(mode, "init") == 0 ? 6 : 7 + PFCTL_NX);
     while (fread(in, sizeof(double), nin, stdin) == nin) {
         size_t nout;
         if (strcmp(mode, "law") == 0) {
@@ -50,7 +50,7 @@ int main(int argc, char **argv)
             out[3 + PFCTL_NX] = (double)code;
             nout = 4 + PFCTL_NX;
         } else if (strcmp(mode, "init") == 0) {
-            pfctl_init(in, out);
+            pfctl_init(in, in + 3, out);
             nout = PFCTL_NX;
         } else {
             int code;
@@ -92,8 +92,8 @@ class CController:
         out = self._run("law", np.hstack([eta, nu, xc]), 4 + self.nx)
         return out[:, :3], out[:, 3:3 + self.nx], out[:, -1].astype(int)
 
-    def init(self, eta):
-        return self._run("init", eta, self.nx)
+    def init(self, eta, nu):
+        return self._run("init", np.hstack([np.atleast_2d(eta), np.atleast_2d(nu)]), self.nx)
 
     def step(self, dt, eta, nu, xc):
         eta = np.atleast_2d(eta)
@@ -326,12 +326,17 @@ def test_step_and_init(runs, exported, compiled):
         ctl = compiled(name)
         rt = ExportedController.load(exported(name, "json") / "pfctl_controller.json")
         # init: s at the closest point, as simulate sets it
-        init_c = ctl.init(sim["eta"][:1])
+        init_c = ctl.init(sim["eta"][:1], sim["nu"][:1])
         assert abs(init_c[0, 0] - sim["s"][0]) <= 1e-9 * max(1.0, loop.path.length)
-        assert init_c[0, 1] == xc[0, 1] == rt.init(sim["eta"][0])[1]  # the heading branch
+        assert init_c[0, 1] == xc[0, 1] == rt.init(sim["eta"][0], sim["nu"][0])[1]  # k0
         rng = np.random.default_rng(3)
         pts = np.column_stack([rng.uniform(-800, 800, (20, 2)), np.zeros(20)])
-        got = ctl.init(pts)[:, 0]
+        vels = rng.normal(0, 1, (20, 3))
+        got_all = ctl.init(pts, vels)
+        # no velocity-observer state: nu changes nothing (not even a non-finite one)
+        for other in (np.zeros((20, 3)), np.full((20, 3), np.nan)):
+            np.testing.assert_array_equal(ctl.init(pts, other), got_all)
+        got = got_all[:, 0]
         want = np.array([loop.path.closest(p[:2]) for p in pts])
         # the squared distance is flat at its minimum: the arc lengths agree to ~1e-5 m
         # (where round-off decides the golden section), the distances to round-off
@@ -340,7 +345,7 @@ def test_step_and_init(runs, exported, compiled):
 
         assert np.max(np.abs(got - want)) <= 1e-4
         np.testing.assert_allclose(dist(got), dist(want), rtol=1e-12, atol=1e-9)
-        got_rt = np.array([rt.init(p)[0] for p in pts])
+        got_rt = np.array([rt.init(p, v)[0] for p, v in zip(pts, vels)])
         assert np.max(np.abs(got - got_rt)) <= 1e-4
         # step: tau of the law at the sample, xc advanced by dt * s_dot
         dt = 0.1
@@ -656,8 +661,7 @@ def test_c_current_law_off_trajectory(runs, exported, compiled):
 def test_c_current_step_is_the_exact_observer_solution(runs, exported, compiled):
     """pfctl_step: s by Euler, the observer by the exact solution over dt with q and
     R(psi) [u, v] held: equal to pfctl.runtime (augmented matrix exponential) and to an
-    independent fine Runge-Kutta integration of the held system; pfctl_init sets
-    q_hat = q, V_hat = 0."""
+    independent fine Runge-Kutta integration of the held system."""
     from scipy.integrate import solve_ivp
 
     sim, _, xc, loop, ctl, rt = _current_setup(runs, exported, compiled)
@@ -693,9 +697,56 @@ def test_c_current_step_is_the_exact_observer_solution(runs, exported, compiled)
             ode = solve_ivp(fb, (0, dt), x0[j, 6:], method="DOP853", rtol=1e-12, atol=1e-14)
             np.testing.assert_allclose(xn[j, 6:], ode.y[:, -1], rtol=1e-9, atol=1e-11)
         assert np.all(xn[:, 1] == x0[:, 1])  # k0 is a constant
-    init = ctl.init(sim["eta"][:1])
+
+
+def test_c_current_init_is_the_simulated_start(runs, exported, compiled, capsys):
+    """pfctl_init(eta, nu, xc) starts the controller as pfctl simulate does (docs/theory.md
+    sec. 9.11): xc = /sim/xc at t = 0 (q_hat = q, V_hat = 0, nu_hat = nu, b_hat = 0), so
+    the bias observer's error and b_hat_dot are 0 there, and pfctl_law on the init'd xc
+    (not the recorded one) gives /sim/tau_cmd at t = 0. The old start nu_hat = 0 would
+    move the estimate at once, b_hat_dot = l2 nu(0) (checked, so the test can fail)."""
+    sim, attrs, xc, loop, ctl, rt = _current_setup(runs, exported, compiled)
+    eta0, nu0 = sim["eta"][:1], sim["nu"][:1]
+    init = ctl.init(eta0, nu0)
     assert abs(init[0, 0] - sim["s"][0]) <= 1e-9 * loop.path.length
     assert init[0, 1] == xc[0, 1]  # the recorded heading branch k0
-    np.testing.assert_array_equal(init[0, 2:4], sim["eta"][0, :2])
-    np.testing.assert_array_equal(init[0, 4:], np.zeros(8))
-    np.testing.assert_allclose(rt.init(sim["eta"][0])[1:], init[0, 1:], atol=0)
+    np.testing.assert_array_equal(init[0, 2:4], eta0[0, :2])  # q_hat = q
+    np.testing.assert_array_equal(init[0, 4:6], np.zeros(2))  # V_hat = 0
+    np.testing.assert_array_equal(init[0, 6:9], nu0[0])  # nu_hat = nu
+    np.testing.assert_array_equal(init[0, 9:], np.zeros(3))  # b_hat = 0
+    np.testing.assert_array_equal(init[0, 2:], xc[0, 2:])  # the recorded start
+    init_rt = rt.init(eta0[0], nu0[0])
+    assert abs(init_rt[0] - init[0, 0]) <= 1e-4
+    np.testing.assert_array_equal(init_rt[1:], init[0, 1:])
+    # a non-finite nu leaves nu_hat at 0 (the law then returns PFCTL_NONFINITE anyway)
+    bad = ctl.init(eta0, [[np.nan, 0.0, 0.0]])
+    np.testing.assert_array_equal(bad[0, 6:], np.zeros(6))
+    np.testing.assert_array_equal(bad[0, :6], init[0, :6])
+    np.testing.assert_array_equal(rt.init(eta0[0], [np.nan, 0.0, 0.0]), bad[0])
+    # the first force of the exported start is the simulated one. Only s differs from the
+    # recorded start: the two closest-point searches agree to ds ~ 2e-7 m here (a flat
+    # minimum; bounded above), so allow what ds moves: |dtau/ds| |ds| (central difference)
+    tau, xcd, code = ctl.law(eta0, nu0, init)
+    tau_r, xcd_r, _ = rt.law(eta0, nu0, init_rt[None])
+    ref, tau_max = sim["tau_cmd"][:1], np.asarray(attrs["tau_max"])
+    h, ds = 1e-3, abs(init[0, 0] - sim["s"][0])
+    plus, minus = init.copy(), init.copy()
+    plus[0, 0] += h
+    minus[0, 0] -= h
+    dtau_ds = (ctl.law(eta0, nu0, plus)[0] - ctl.law(eta0, nu0, minus)[0]) / (2 * h)
+    allowed = 2 * np.abs(dtau_ds) * ds + RTOL * np.maximum(np.abs(ref), tau_max)
+    with capsys.disabled():
+        print(f"\ncurrent_circle start: |ds| {ds:.2e} m, tau(init) vs /sim/tau_cmd[0]: C "
+              f"{tau_error(tau, ref, tau_max):.3e}, runtime {tau_error(tau_r, ref, tau_max):.3e}"
+              f", allowed {np.max(allowed / np.maximum(np.abs(ref), tau_max)):.3e}")
+    assert np.all(np.abs(tau - ref) <= allowed) and np.all(np.abs(tau_r - ref) <= allowed)
+    assert (code[0] & 4) == 0
+    np.testing.assert_array_equal(xcd[0, 9:], np.zeros(3))  # b_hat' = l2 (nu - nu_hat)
+    # mutation: the old start nu_hat = 0 is not at rest
+    bo = loop.current_law.bias
+    assert bo.enabled and bo.l2 > 0
+    old = init.copy()
+    old[0, 6:9] = 0.0
+    _, xcd_old, _ = ctl.law(eta0, nu0, old)
+    np.testing.assert_allclose(xcd_old[0, 9:], bo.l2 * nu0[0], rtol=1e-12)
+    assert abs(xcd_old[0, 9]) > 1e-3

@@ -130,3 +130,29 @@ def test_runtime_refuses_a_foreign_document(runtime_of):
                      ({**rt.doc, "law": "magic"}, "unknown law")):
         with pytest.raises(ValueError, match=msg):
             ExportedController.from_text(json.dumps(bad))
+
+
+@pytest.mark.parametrize("name", ["paper_circle", "lawnmower", "current_circle"])
+def test_runtime_init_is_the_simulated_start(name, runtime_of):
+    """``init(eta0, nu0)`` (as ``pfctl_init``) gives the recorded ``/sim/xc`` at t = 0: s to
+    the closest-point search's agreement, every other state exactly (for
+    ``feedforward_current``: q_hat = q, V_hat = 0, nu_hat = nu, b_hat = 0); a law without a
+    velocity-observer state does not depend on nu."""
+    rt, loop, sim, _ = runtime_of(name)
+    eta0, nu0, xc0 = sim["eta"][0], sim["nu"][0], sim["xc"][0]
+    got = rt.init(eta0, nu0)
+    assert got.shape == xc0.shape
+    assert abs(got[0] - xc0[0]) <= 1e-9 * max(1.0, loop.path.length)
+    np.testing.assert_array_equal(got[1:], xc0[1:])
+    other = rt.init(eta0, nu0 + [0.5, -0.2, 0.01])
+    if rt.doc["law"] == "feedforward_current":
+        np.testing.assert_array_equal(got[6:9], nu0)
+        np.testing.assert_array_equal(got[9:], np.zeros(3))
+        np.testing.assert_array_equal(other[6:9], nu0 + [0.5, -0.2, 0.01])
+        np.testing.assert_array_equal(np.delete(other, [6, 7, 8]), np.delete(got, [6, 7, 8]))
+        # the bias observer starts at rest: b_hat_dot = l2 (nu - nu_hat) = 0
+        _, xc_dot, _ = rt.law(eta0, nu0, got)
+        np.testing.assert_array_equal(xc_dot[9:], np.zeros(3))
+    else:
+        assert len(got) == 2
+        np.testing.assert_array_equal(other, got)

@@ -81,11 +81,14 @@ int pfctl_law(double t, const double eta[3], const double nu[3],
 int pfctl_step(double dt, const double eta[3], const double nu[3],
                double xc[PFCTL_NX], double tau[3]);
 
-/* Initial controller states as pfctl simulate sets them: s at the path point closest to
- * (eta[0], eta[1]) (grid search and golden-section refinement); the heading branch
- * k0 = floor((eta[2] - psi_c_lift(s) + pi) / (2 pi)), so that psi_f starts in [-pi, pi);
- * $init_doc A non-finite position gives s = 0 (a non-finite heading k0 = 0). */
-void pfctl_init(const double eta[3], double xc[PFCTL_NX]);
+/* Initial controller states as pfctl simulate sets them, from the first measurement
+ * eta (as for pfctl_law) and nu = [u, v, r] [m/s, m/s, rad/s] (through the water): s at
+ * the path point closest to (eta[0], eta[1]) (grid search and golden-section
+ * refinement); the heading branch k0 = floor((eta[2] - psi_c_lift(s) + pi) / (2 pi)),
+ * so that psi_f starts in [-pi, pi); $init_doc
+ * A non-finite position gives xc = 0 (a non-finite heading k0 = 0). Call it once,
+ * before the first sample. */
+void pfctl_init(const double eta[3], const double nu[3], double xc[PFCTL_NX]);
 
 #ifdef __cplusplus
 }
@@ -369,7 +372,7 @@ static double dist2(double s, double x, double y)
     return ex * ex + ey * ey;
 }
 
-void pfctl_init(const double eta[3], double xc[PFCTL_NX])
+void pfctl_init(const double eta[3], const double nu[3], double xc[PFCTL_NX])
 {
     const double res = $resolution, golden = $golden_ratio;
     double nd = PFCTL_PATH_LENGTH / res, step, best = 0.0, lo, hi, a, b;
@@ -465,6 +468,8 @@ GUIDANCE = r"""
         gy = y1 - e * g / GAMMA;
     }"""
 
+INIT_NO_OBSERVER = r"""    (void)nu; /* no velocity-observer state */"""
+
 EULER_STEP = r"""
     for (i = 0; i < PFCTL_NX; ++i) {
         xc[i] += dt * xc_dot[i];
@@ -552,7 +557,7 @@ def render(numbers: dict, prov) -> dict:
         certified=1 if prov.certified else 0, law=law, nx=len(numbers["states"]),
         xc_defs=c_current.XC_DEFS if cur else "",
         step_doc=(c_current.STEP_DOC if cur else "any other states by explicit Euler."),
-        init_doc=c_current.INIT_DOC if cur else "estimator states 0.",
+        init_doc=c_current.INIT_DOC if cur else "nu is not used (no velocity-observer state).",
         p_min=_num(sched["p_min"]), p_max=_num(sched["p_max"]), R_y=_num(lim["R_y"]),
         R_s=_num(lim["R_s"]), length=_num(path["length"]), closed=int(path["closed"]))
     header = HEADER.substitute(common)
@@ -571,7 +576,7 @@ def render(numbers: dict, prov) -> dict:
                    + c_current.HELPERS if cur else ""),
                post_tau_block=c_current.POST_TAU if cur else "",
                step_block=c_current.STEP if cur else EULER_STEP,
-               init_block=c_current.INIT if cur else "",
+               init_block=c_current.INIT if cur else INIT_NO_OBSERVER,
                resolution=_num(init["resolution"]), golden_ratio=_num(init["golden_ratio"]),
                min_points=int(init["min_points"]), max_points=int(init["max_points"]),
                golden_iterations=int(init["golden_iterations"]))

@@ -25,8 +25,9 @@ XC_DEFS = """#define PFCTL_XC_Q_HAT 2  /* xc[2], xc[3]: observer position q_hat 
 STEP_DOC = ("the current observer (q_hat, V_hat) by the exact solution of its\n"
             " * linear equations over dt with q = eta[0..1] and R(psi) [u, v] held, and the\n"
             " * force-bias observer (nu_hat, b_hat) likewise with nu and tau held.")
-INIT_DOC = ("q_hat = (eta[0], eta[1]), V_hat = 0, b_hat = 0; nu_hat = 0 (set\n"
-            " * xc[PFCTL_XC_NU_HAT..+2] = nu at the start, as pfctl simulate does).")
+INIT_DOC = ("the current observer q_hat = (eta[0], eta[1]),\n"
+            " * V_hat = 0; the force-bias observer nu_hat = nu, b_hat = 0 (its error starts\n"
+            " * at 0, so b_hat stays 0 until a force acts; a non-finite nu gives nu_hat = 0).")
 
 CONSTANTS = """
 /* ---- current law: saturation of the estimate and observer gains --------------------- */
@@ -250,4 +251,9 @@ POST_TAU = r"""
     }"""
 
 INIT = r"""    xc[2] = eta[0];
-    xc[3] = eta[1];"""
+    xc[3] = eta[1];
+    if (all_finite(nu, 3)) { /* the bias observer starts without error: nu_hat = nu */
+        for (i = 0; i < 3; ++i) {
+            xc[PFCTL_XC_NU_HAT + i] = nu[i];
+        }
+    }"""

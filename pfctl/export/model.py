@@ -37,6 +37,10 @@ RULES = {
                    "the segment looked up on s - n length; open path: psi_c_lift = psi_c",
     "heading_branch": "at the start, k0 = floor((psi0 - psi_c_lift(s0) + pi) / (2 pi)); "
                       "xc_dot[1] = 0",
+    "start": "pfctl_init(eta, nu) from the first measurement: s0 = the closest path point "
+             "to (eta[0], eta[1]) (section init), k0 as heading_branch; feedforward_current "
+             "also q_hat = (eta[0], eta[1]), V_hat = 0, nu_hat = nu, b_hat = 0; other laws "
+             "do not use nu",
     "path_lookup": "closed: s <- mod(s, length); open: s <- clip(s, 0, length); segment i "
                    "= last with s0[i] <= s; sig = s - s0[i]; half = kappa_i sig / 2; "
                    "p = [x0_i, y0_i] + sig sinc(half) [cos(h0_i + half), sin(h0_i + half)]; "
@@ -71,8 +75,8 @@ RULES = {
                    "bias_enabled = 1): tau_cmd = B_u u - S_b(M b_hat), S_b per axis f (|f| "
                    "<= f0), sign(f) (f0 + w tanh((|f| - f0)/w)) beyond, w = 0.2 f0; "
                    "nu_hat' = M_inv (tau_cmd - (D0 + nu[0] D1) nu) + b_hat + l1 (nu - "
-                   "nu_hat), b_hat' = l2 (nu - nu_hat); pfctl_init: nu_hat = 0 (set it to "
-                   "nu), b_hat = 0; pfctl_step advances it exactly with nu and tau held; "
+                   "nu_hat), b_hat' = l2 (nu - nu_hat); pfctl_init(eta, nu): nu_hat = nu, "
+                   "b_hat = 0; pfctl_step advances it exactly with nu and tau held; "
                    "bias_enabled = 0: its states are frozen and b_hat is not used",
 }
 """The equations, stated in every format (docs/theory.md sec. 3-4)."""
