@@ -28,6 +28,7 @@ products, no BLAS reduction whose rounding depends on the batch; tested bitwise)
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import dataclass, field
 
@@ -69,6 +70,15 @@ class _ActiveSets:
 
 
 def _active_sets(A: np.ndarray, n: int) -> _ActiveSets:
+    """The pattern maps of ``A``, computed once per distinct matrix (3^n pseudo-inverses,
+    ~40 ms for 6 thrusters: every loop and envelope build of a sweep reuses them)."""
+    A = np.ascontiguousarray(A, float)
+    return _active_sets_of(A.tobytes(), A.shape, n)
+
+
+@functools.lru_cache(maxsize=16)
+def _active_sets_of(raw: bytes, shape: tuple, n: int) -> _ActiveSets:
+    A = np.frombuffer(raw, float).reshape(shape)
     m = A.shape[0]
     B0 = np.zeros((m, 3))
     B0[:3, :3] = np.eye(3)
@@ -87,7 +97,10 @@ def _active_sets(A: np.ndarray, n: int) -> _ActiveSets:
     d = np.einsum("ij,pj->pi", A, c)
     H = scale * np.einsum("ji,pjk->pik", A, R)
     e = scale * np.einsum("ji,pj->pi", A, d)
-    return _ActiveSets(G=G, c=c, H=H, e=e, sign=pats)
+    sets = _ActiveSets(G=G, c=c, H=H, e=e, sign=pats)
+    for a in vars(sets).values():  # shared between allocators: read-only
+        a.flags.writeable = False
+    return sets
 
 
 @dataclass(frozen=True)
