@@ -354,11 +354,13 @@ def loop_rows(specs: list[Spec], design) -> ClosedLoop:
     return base.for_rows(truths, currents)
 
 
-def _integrate_rows(loop: ClosedLoop, specs: list[Spec]) -> tuple[ClosedLoop,
-                                                                   list[Integration]]:
+def _integrate_rows(loop: ClosedLoop, specs: list[Spec], compiled: bool = False
+                    ) -> tuple[ClosedLoop, list[Integration]]:
     """Integrate every row of ``loop`` (one per spec) together by
-    :func:`pfctl.ode.dopri5_rows`; the specs share tolerances, output times and limits.
-    Returns the loop with each row's heading branch ``k0`` fixed, and the runs."""
+    :func:`pfctl.ode.dopri5_rows` (``compiled``: by :func:`pfctl.ode_jit.dopri5_rows`,
+    the caller checked that it covers the loop); the specs share tolerances, output times
+    and limits. Returns the loop with each row's heading branch ``k0`` fixed, and the
+    runs."""
     sim = specs[0].simulation
     eta0 = np.array([(s.simulation.initial.x, s.simulation.initial.y,
                       s.simulation.initial.psi) for s in specs], float)
@@ -377,8 +379,15 @@ def _integrate_rows(loop: ClosedLoop, specs: list[Spec]) -> tuple[ClosedLoop,
     def events(rows, Y):  # the events do not depend on the plant row
         return loop.events(Y, sim.max_cross_track, sim.max_speed)
 
-    results, wall = dopri5_rows(rhs, events, X0, _t_eval(sim), rtol=sim.rtol,
-                                atol=sim.atol, max_steps=MAX_STEPS)
+    if compiled:
+        from . import ode_jit
+
+        results, wall = ode_jit.dopri5_rows(loop, X0, _t_eval(sim), sim.max_cross_track,
+                                               sim.max_speed, rtol=sim.rtol, atol=sim.atol,
+                                               max_steps=MAX_STEPS)
+    else:
+        results, wall = dopri5_rows(rhs, events, X0, _t_eval(sim), rtol=sim.rtol,
+                                    atol=sim.atol, max_steps=MAX_STEPS)
     N = len(specs)
     out = []
     with np.errstate(all="ignore"):
@@ -401,18 +410,23 @@ def _integrate_rows(loop: ClosedLoop, specs: list[Spec]) -> tuple[ClosedLoop,
             msg = f"integrator failed at t = {te:.4g} s: {_diagnosis(r.message)}"
         stats = IntegratorStats(method="DOPRI5", nfev=r.nfev, njev=0, nlu=0,
                                 wall_time=wall / N, rtol=sim.rtol, atol=sim.atol, t_end=te,
-                                batch_size=N, rhs=RhsKind.BATCHED)
+                                batch_size=N,
+                                rhs=RhsKind.COMPILED if compiled else RhsKind.BATCHED)
         out.append(Integration(ti, Xi, st, msg, stats))
     return loop, out
 
 
-def simulate_many(specs: list[Spec], design, batch_min: int = 1) -> list[Trajectory]:
+def simulate_many(specs: list[Spec], design, batch_min: int = 1,
+                  compiled: bool = False) -> list[Trajectory]:
     """:func:`simulate` for many specs sharing ``design``, in batches.
 
     Specs are grouped by :func:`batch_key`; groups whose method is in
     :data:`BATCHED_METHODS` and at least ``batch_min`` specs are integrated together
     (:func:`pfctl.ode.dopri5_rows` on the vectorized reference), the others one at a time
-    by :func:`simulate` (the scalar kernel; faster below :data:`BATCH_MIN` specs). Returns the
+    by :func:`simulate` (the scalar kernel; faster below :data:`BATCH_MIN` specs).
+    ``compiled``: a DOPRI5 group the compiled engine covers
+    (:func:`pfctl.kernel_jit.uncovered`; numba installed) is integrated by it whatever
+    its size (the sweep; a process pays ~0.5 s once to load it). Returns the
     trajectories in the order of ``specs``.
     """
     out: list[Trajectory | None] = [None] * len(specs)
@@ -420,14 +434,22 @@ def simulate_many(specs: list[Spec], design, batch_min: int = 1) -> list[Traject
     for i, s in enumerate(specs):
         groups.setdefault(batch_key(s), []).append(i)
     for idx in groups.values():
-        if (pick_method(specs[idx[0]]) not in BATCHED_METHODS or len(idx) < batch_min
-                or specs[idx[0]].simulation.sample_time > 0):
+        group = [specs[i] for i in idx]
+        loop = None
+        jit = False
+        if (compiled and pick_method(group[0]) == "DOPRI5"
+                and group[0].simulation.sample_time == 0):
+            from . import kernel_jit
+
+            loop = loop_rows(group, design)
+            jit = kernel_jit.uncovered(loop) is None
+        if not jit and (pick_method(group[0]) not in BATCHED_METHODS
+                        or len(idx) < batch_min or group[0].simulation.sample_time > 0):
             for i in idx:
                 out[i] = simulate(specs[i], design)
             continue
-        group = [specs[i] for i in idx]
-        loop = loop_rows(group, design)
-        loop, runs = _integrate_rows(loop, group)
+        loop = loop if loop is not None else loop_rows(group, design)
+        loop, runs = _integrate_rows(loop, group, compiled=jit)
         with np.errstate(all="ignore"):
             datas = record(loop, [(r.t, r.X) for r in runs])
         for i, s, run, data in zip(idx, group, runs, datas):

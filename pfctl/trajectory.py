@@ -57,6 +57,8 @@ class RhsKind(str, enum.Enum):
     """The vectorized reference :meth:`pfctl.closedloop.ClosedLoop.rhs` (one row)."""
     BATCHED = "batched"
     """The vectorized reference on many rows at once (:func:`pfctl.ode.dopri5_rows`)."""
+    COMPILED = "compiled"
+    """The compiled kernel and integrator on many rows (:func:`pfctl.ode_jit.dopri5_rows`)."""
 
     def __str__(self) -> str:
         return self.value

@@ -1,6 +1,8 @@
 """Engine choice by batch size (pfctl.simulate.simulate_many ``batch_min``, the sweep's
 tasks): a group below the threshold runs one at a time on the scalar kernel, exactly as
-:func:`pfctl.simulate.simulate`; at or above it, batched."""
+:func:`pfctl.simulate.simulate`; at or above it, batched. The sweep's tasks ask for the
+compiled engine (``compiled=True``), which takes a group of any size it covers; the others
+follow the threshold."""
 
 import numpy as np
 
@@ -35,9 +37,15 @@ def test_small_groups_run_on_the_scalar_kernel(config_design):
 
 
 def test_sweep_task_uses_the_threshold(config_design):
+    from pfctl import kernel_jit
     from pfctl.sweep.tasks import simulate_many as task_many
 
     base, d = config_design("paper_circle")
     assert 1 < BATCH_MIN < 125
     out = task_many(_specs(base, 2), d)
-    assert [t.stats.rhs for t in out] == ["kernel", "kernel"]
+    want = "compiled" if kernel_jit.available() else "kernel"
+    assert [t.stats.rhs for t in out] == [want, want]
+    # a loop the compiled engine does not cover (thrust states) follows the threshold
+    lagged = [Spec.model_validate({**s.model_dump(), "vessel": {
+        **s.model_dump()["vessel"], "thruster_time_constant": 1.0}}) for s in _specs(base, 2)]
+    assert [t.stats.rhs for t in task_many(lagged, d)] == ["kernel", "kernel"]

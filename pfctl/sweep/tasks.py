@@ -31,13 +31,15 @@ def simulate_many(specs: list[Spec], design) -> list:
     """
     from ..simulate import BATCH_MIN, simulate_many
 
-    return simulate_many(specs, design, batch_min=BATCH_MIN)
+    return simulate_many(specs, design, batch_min=BATCH_MIN, compiled=True)
 
 
 def warm_up() -> None:
     """Import the modules a task needs, once per worker process (pool initializer)."""
-    from .. import simulate, verify  # noqa: F401
+    from .. import ode_jit, simulate, verify  # noqa: F401
     from ..design import synthesis  # noqa: F401
+
+    ode_jit.warm()  # numba's on-disk cache: ~0.5 s once per worker
 
 
 def design_task(spec: Spec):

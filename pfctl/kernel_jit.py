@@ -1,0 +1,407 @@
+"""The scalar kernel compiled (numba); the DOPRI5 loop over rows is :mod:`pfctl.ode_jit`.
+
+Why: after the vectorized verify and the batched engine, a sweep's integration is still
+tens of ms of Python per scenario. The physical cost is far lower (one rhs evaluation is
+~480 floating-point operations), so the sweep's integration runs as one compiled
+function (:func:`pfctl.ode_jit.dopri5_rows`): for each row (scenario) the Dormand-Prince 5(4) loop of
+:func:`pfctl.ode.dopri5_rows` (same tableau, initial step, error norm, step control,
+retreat on a non-finite state, terminal events by bisection on the cubic Hermite
+interpolant, output samples from it), on the right-hand side of :mod:`pfctl.kernel`
+written again in the same expressions. A row's result does not depend on the batch.
+
+Contract (:func:`uncovered`): :mod:`pfctl.kernel`'s contract (laws
+:data:`pfctl.kernel.KERNEL_LAWS`, plants :data:`pfctl.kernel.KERNEL_PLANTS`, no turning
+current, the ILOS + PID baseline refused), and besides: no thrust (shaft-speed) states or
+controller states (7 states), and an allocator solved by active-set enumeration (at most
+:data:`pfctl.allocation.MAX_ENUM_THRUSTERS` thrusters: the same elementwise candidate and
+KKT-violation arithmetic as :meth:`pfctl.allocation.Allocator.solve_box`). Anything else
+raises :class:`pfctl.kernel.KernelNotCovered`; :func:`pfctl.simulate.simulate_many` then
+integrates the batch as before. Without numba (:func:`available` False) nothing here
+runs and the pure-Python kernel and the batched reference remain the engines.
+
+Where it pays: numba's on-disk cache (``cache=True``) makes the first call of a process
+cost ~0.5 s (a cold compile several seconds, once per source change), far more than a
+single run's whole integration; so only sweeps use it (:func:`pfctl.simulate.simulate_many`
+with ``compiled=True``, and the sweep's warm workers load it once,
+:func:`pfctl.ode_jit.warm`).
+``tests/test_kernel_jit.py`` checks the compiled rhs against :func:`pfctl.kernel.make_rhs`
+and whole runs against the batched reference.
+"""
+
+from __future__ import annotations
+
+import os
+from math import asin, cos, floor, isfinite, pi, sin, sqrt
+
+import numpy as np
+
+from .allocation import MAX_ENUM_THRUSTERS
+from .kernel import KernelNotCovered
+from .kernel import uncovered as kernel_uncovered
+
+DISABLE_ENV = "PFCTL_NO_JIT"
+"""Set to 1 to keep the compiled engine off (the sweep then uses the batched reference),
+e.g. to reproduce a table made without numba."""
+
+try:  # numba is optional: without it the compiled engine is simply not available
+    if os.environ.get(DISABLE_ENV) == "1":
+        raise ImportError(DISABLE_ENV)
+    from numba import njit
+except ImportError:  # pragma: no cover - exercised where numba is not installed
+    njit = None
+
+
+def available() -> bool:
+    """True when numba is importable (and not disabled by ``PFCTL_NO_JIT=1``)."""
+    return njit is not None
+
+
+def jit(fn):
+    """``numba.njit(cache=True)`` (identity without numba)."""
+    return njit(cache=True, nogil=True)(fn) if njit is not None else fn
+
+
+TWO_PI = 2.0 * pi
+_SINC_EPS = float(np.finfo(float).eps)
+N_STATES = 7
+# indices into the scalar parameter vector ``sc``
+(_LEN, _CLOSED, _THETA, _K1, _K2, _THA, _EPS, _GAM, _UD, _VD, _SIGN, _BETA, _VDES, _PMIN,
+ _PMAX, _TWOMU, _FF, _MAXCT, _MAXSP, _VLEN, _ALLOC, _LIMIT, _TRUTH, _TM0, _TM1, _TM2) = range(26)
+N_SC = 26
+# columns of the per-row parameters ``rows``: Minv (9), D (9), E (9), m11, m22, m23, cx, cy, k0
+_R_MINV, _R_D, _R_E, _R_M, _R_C, _R_K0 = 0, 9, 18, 27, 30, 32
+N_ROW = 33
+
+
+def uncovered(loop) -> str | None:
+    """Why the compiled engine does not cover ``loop`` (None: it does)."""
+    why = kernel_uncovered(loop) if loop.rows.n == 1 else kernel_uncovered(loop.take([0]))
+    if why is not None:
+        return why
+    if loop.n_states != N_STATES:
+        return f"{loop.n_states} states (thrust or controller states) are not compiled"
+    if loop.allocator is not None and loop.allocator.sets is None:
+        return f"more than {MAX_ENUM_THRUSTERS} thrusters (per-row BVLS) are not compiled"
+    if not available():
+        return "numba is not installed (or PFCTL_NO_JIT=1)"
+    return None
+
+
+def _flat(A) -> np.ndarray:
+    return np.array(np.asarray(A, float).ravel())
+
+
+def _own(a) -> np.ndarray:
+    """A writable C-contiguous float copy (numba types read-only arrays apart, and the
+    allocator's shared maps are read-only)."""
+    return np.array(a, float, order="C")
+
+
+def pack(loop):
+    """The arrays the compiled functions take, from a started loop (``rows.k0`` set):
+    ``(path (5, m), sc (N_SC,), law (8, 9), alloc arrays..., rows (k, N_ROW))``."""
+    why = uncovered(loop)
+    if why is not None:
+        raise KernelNotCovered(why)
+    if loop.rows.k0 is None:
+        raise KernelNotCovered("the loop is not started (no heading branch k0)")
+    p, ctrl, ves = loop.path, loop.controller, loop.vessel
+    kin = ctrl.kin
+    path = np.ascontiguousarray(np.array([p.s0, p.x0, p.y0, p.h0, p.k], float))
+    sc = np.zeros(N_SC)
+    sc[[_LEN, _CLOSED, _THETA]] = p.length, float(bool(p.closed)), float(p.total_turning)
+    sc[[_K1, _K2, _THA, _EPS, _GAM, _UD, _VD, _SIGN, _BETA, _VDES]] = (
+        kin.K1, kin.K2, kin.theta_a, kin.eps, kin.gamma, kin.u_d, kin.v_d, kin.sign,
+        kin.beta, kin.V_d)
+    sc[[_PMIN, _PMAX, _TWOMU, _FF]] = (ctrl.p_min, ctrl.p_max, 2.0 * float(ctrl.mu),
+                                       float(ctrl.law == "feedforward"))
+    sc[[_VLEN, _LIMIT, _TRUTH]] = ves.length, float(bool(loop.limit)), float(
+        loop.rows.M is not None)
+    sc[[_TM0, _TM1, _TM2]] = np.asarray(ves.tau_max, float)
+    Dq_nom = ves.D0 + sum((q * Dk for q, Dk in zip(ves.q_nominal, ves.Dq)), np.zeros((3, 3)))
+    law = np.ascontiguousarray(np.array([
+        _flat(ctrl.W_ends[0] @ ctrl.P), _flat(ctrl.W_ends[1] @ ctrl.P), _flat(ctrl.PinvKz),
+        _flat(ctrl.Pinv), _flat(ctrl.Binv), _flat(ves.B_u), _flat(-ves.Minv @ Dq_nom),
+        _flat(-ves.Minv @ ves.D1)]))
+    alloc = loop.allocator
+    if alloc is not None:
+        sc[_ALLOC] = 1.0
+        s = alloc.sets
+        al = tuple(_own(a) for a in (alloc.T_pinv, alloc.f_max, alloc.thrusters.T, s.GH,
+                                     s.ce, s.free, s.signT))
+    else:
+        z2, z1 = np.zeros((1, 1)), np.zeros(1)
+        al = (np.zeros((1, 3)), z1, np.zeros((3, 1)), z2, z2, z2, z2)
+    pr = loop.rows
+    k = pr.n
+    rows = np.zeros((k, N_ROW))
+    if pr.M is not None:
+        rows[:, _R_MINV:_R_MINV + 9] = pr.Minv.reshape(k, 9)
+        rows[:, _R_D:_R_D + 9] = pr.D.reshape(k, 9)
+        rows[:, _R_M] = pr.M[:, 0, 0]
+        rows[:, _R_M + 1] = pr.M[:, 1, 1]
+        rows[:, _R_M + 2] = pr.M[:, 1, 2]
+    else:
+        rows[:, _R_MINV:_R_MINV + 9] = _flat(ves.Minv)
+        rows[:, _R_D:_R_D + 9] = _flat(Dq_nom)
+        rows[:, _R_E:_R_E + 9] = _flat(ves.D1)
+    rows[:, _R_C:_R_C + 2] = np.asarray(pr.current, float).reshape(k, 2)
+    rows[:, _R_K0] = np.asarray(pr.k0, float).reshape(k)
+    return (path, sc, law, *al, np.ascontiguousarray(rows))
+
+
+@jit
+def _errors(path, sc, k0, x, y, psi, s):
+    """:func:`pfctl.kernel.make_path_errors` (started: ``k0`` given): ``(s1, y1, psi_f,
+    kappa)``."""
+    length, closed, theta = sc[_LEN], sc[_CLOSED] > 0.0, sc[_THETA]
+    s0 = path[0]
+    n = s0.size
+    lift, sl = 0.0, 0.0
+    if closed:
+        nt = floor(s / length)
+        sl = s - nt * length
+        lift = nt * theta
+        s = s % length
+    elif s < 0.0:
+        s = 0.0
+    elif s > length:
+        s = length
+    i = 0
+    if n > 1:
+        i = np.searchsorted(s0, s, side="right") - 1
+        i = 0 if i < 0 else (n - 1 if i >= n else i)
+    sig = s - s0[i]
+    h, kk = path[3, i], path[4, i]
+    half = 0.5 * kk * sig
+    ys = pi * (half / pi)
+    if ys == 0.0:
+        ys = _SINC_EPS
+    ssig = sig * (sin(ys) / ys)
+    mid = h + half
+    dx = x - (path[1, i] + ssig * cos(mid))
+    dy = y - (path[2, i] + ssig * sin(mid))
+    psi_c = h + kk * sig
+    c, sn = cos(psi_c), sin(psi_c)
+    if closed:
+        j = 0
+        if n > 1:
+            j = np.searchsorted(s0, sl, side="right") - 1
+            j = 0 if j < 0 else (n - 1 if j >= n else j)
+        psi_l = path[3, j] + path[4, j] * (sl - s0[j]) + lift
+    else:
+        psi_l = psi_c
+    return (c * dx + sn * dy, -sn * dx + c * dy, ((psi - psi_l - TWO_PI * k0) + pi) - pi, kk)
+
+
+@jit
+def _guidance(sc, s1, y1, psi_f, kappa, u, v, r):
+    """:func:`pfctl.kernel.make_guidance`: ``(sd, r_d, r_dd, e, g, cpf, spf)``."""
+    K1, K2, theta_a, eps, gamma = sc[_K1], sc[_K2], sc[_THA], sc[_EPS], sc[_GAM]
+    u_d, v_d, sign, beta, V_d = sc[_UD], sc[_VD], sc[_SIGN], sc[_BETA], sc[_VDES]
+    dd_num = sign * theta_a * eps
+    cpf, spf = cos(psi_f), sin(psi_f)
+    sd = K1 * s1 + u_d * cpf - v_d * spf
+    ds1 = -sd * (1 - kappa * y1) + u * cpf - v * spf
+    dy1 = -kappa * sd * s1 + u * spf + v * cpf
+    dpf = r - kappa * sd
+    sdd = ds1 * K1 + (-spf * dpf) * u_d - (cpf * dpf) * v_d
+    if y1 > 0.0:
+        ay, day = y1, dy1
+    elif y1 < 0.0:
+        ay, day = -y1, -dy1
+    else:
+        ay, day = 0.0, 0.0 * dy1
+    d = ay + eps
+    num, dnum = y1 * theta_a, dy1 * theta_a
+    a = num / d
+    da = (dnum * d - num * day) / d**2
+    de = asin(a) * sign - beta
+    w = 1.0 - a * a
+    dde = da / sqrt(w) * sign
+    e, ed = psi_f - de, dpf - dde
+    P_, Pd = -kappa * sd, -kappa * sdd
+    yd = P_ * s1 + spf * u_d + cpf * v_d
+    ydd = (Pd * s1 + P_ * ds1) + (cpf * dpf) * u_d + (-spf * dpf) * v_d
+    d2, d2d = d * d, day * d + d * day
+    dw = -(da * a + a * da)
+    sq = sqrt(w)
+    sqd = 0.5 * dw / sq
+    Q, Qd = d2 * sq, d2d * sq + d2 * sqd
+    g = dd_num / Q
+    gd = -dd_num * Qd / Q**2
+    ddv, ddd = g * yd, gd * yd + g * ydd
+    arg = 0.5 * (psi_f + de) + beta
+    argd = 0.5 * (dpf + dde)
+    ca, cad = cos(arg), -sin(arg) * argd
+    hv, hd = e * 0.5, ed * 0.5
+    if abs(hv) < 1e-4:
+        fv, df = 1.0 - hv * hv / 6.0, -hv / 3.0 + hv**3 / 30.0
+    else:
+        sh = sin(hv)
+        fv, df = sh / hv, (hv * cos(hv) - sh) / hv**2
+    fd = df * hd
+    sg, sgd = ca * fv, cad * fv + ca * fd
+    G, Gd = y1 * gamma * V_d, dy1 * gamma * V_d
+    r_d = kappa * sd + ddv - e * K2 - G * sg
+    r_dd = (0.0 * sd + kappa * sdd) + ddd - ed * K2 - (Gd * sg + G * sgd)
+    return sd, r_d, r_dd, e, g, cpf, spf
+
+
+@jit
+def _law(sc, L, s1, y1, u, v, r, r_d, r_dd, e, g, cpf, spf):
+    """:func:`pfctl.kernel.make_law`: ``tau_cmd`` (3 floats)."""
+    u_d, v_d, gamma = sc[_UD], sc[_VD], sc[_GAM]
+    p_min, p_max, two_mu = sc[_PMIN], sc[_PMAX], sc[_TWOMU]
+    Ka, Kb, pk, pi_, bi, bu, a0, a1 = L[0], L[1], L[2], L[3], L[4], L[5], L[6], L[7]
+    z0, z1, z2 = u - u_d, v - v_d, r - r_d
+    gy = y1 - e * g / gamma
+    L0, L1, L2 = s1 * cpf + gy * spf, -s1 * spf + gy * cpf, e / gamma + 0.0 * s1
+    c0 = ((pk[0] * z0 + pk[1] * z1 + pk[2] * z2)
+          + (pi_[0] * L0 + pi_[1] * L1 + pi_[2] * L2)) / two_mu
+    c1 = ((pk[3] * z0 + pk[4] * z1 + pk[5] * z2)
+          + (pi_[3] * L0 + pi_[4] * L1 + pi_[5] * L2)) / two_mu
+    c2 = ((pk[6] * z0 + pk[7] * z1 + pk[8] * z2)
+          + (pi_[6] * L0 + pi_[7] * L1 + pi_[8] * L2)) / two_mu
+    p = p_min if u < p_min else (p_max if u > p_max else u)
+    lam = (p - p_min) / (p_max - p_min)
+    ml = 1.0 - lam
+    K = np.empty(9)
+    for j in range(9):
+        K[j] = ml * Ka[j] + lam * Kb[j]
+    if sc[_FF] > 0.0:
+        f0 = -((a0[0] + p * a1[0]) * u_d + (a0[1] + p * a1[1]) * v_d
+               + (a0[2] + p * a1[2]) * r_d) - c0
+        f1 = -((a0[3] + p * a1[3]) * u_d + (a0[4] + p * a1[4]) * v_d
+               + (a0[5] + p * a1[5]) * r_d) - c1
+        f2 = r_dd - ((a0[6] + p * a1[6]) * u_d + (a0[7] + p * a1[7]) * v_d
+                     + (a0[8] + p * a1[8]) * r_d) - c2
+        w0, w1, w2 = z0, z1, z2
+    else:
+        f0, f1, f2 = -c0, -c1, r_dd - c2
+        w0, w1, w2 = u, v, r
+    uc0 = K[0] * w0 + K[1] * w1 + K[2] * w2 + (bi[0] * f0 + bi[1] * f1 + bi[2] * f2)
+    uc1 = K[3] * w0 + K[4] * w1 + K[5] * w2 + (bi[3] * f0 + bi[4] * f1 + bi[5] * f2)
+    uc2 = K[6] * w0 + K[7] * w1 + K[8] * w2 + (bi[6] * f0 + bi[7] * f1 + bi[8] * f2)
+    return (bu[0] * uc0 + bu[1] * uc1 + bu[2] * uc2, bu[3] * uc0 + bu[4] * uc1 + bu[5] * uc2,
+            bu[6] * uc0 + bu[7] * uc1 + bu[8] * uc2)
+
+
+@jit
+def _actuate(sc, Tp, fmax, Tm, GH, ce, free, signT, tc0, tc1, tc2):
+    """:func:`pfctl.kernel.make_actuators` without thrust states: ``tau`` (3 floats); a
+    binding limit is solved as :meth:`pfctl.allocation.Allocator.solve_box`."""
+    if sc[_ALLOC] == 0.0:
+        if sc[_LIMIT] > 0.0:
+            m0, m1, m2 = sc[_TM0], sc[_TM1], sc[_TM2]
+            return (-m0 if tc0 < -m0 else (m0 if tc0 > m0 else tc0),
+                    -m1 if tc1 < -m1 else (m1 if tc1 > m1 else tc1),
+                    -m2 if tc2 < -m2 else (m2 if tc2 > m2 else tc2))
+        return tc0, tc1, tc2
+    n = fmax.size
+    f = np.empty(n)
+    inside = True
+    for i in range(n):
+        f[i] = Tp[i, 0] * tc0 + Tp[i, 1] * tc1 + Tp[i, 2] * tc2
+        if not -fmax[i] <= f[i] <= fmax[i]:
+            inside = False
+    if not inside:  # the exact box solution: least KKT violation over the patterns
+        w0, w1, w2 = tc0 / sc[_TM0], tc1 / sc[_TM1], tc2 / sc[_TM2]
+        P = ce.shape[1]
+        best, kbest = np.inf, 0
+        for k in range(P):
+            vmax = -np.inf
+            for i in range(n):
+                x = (w0 * GH[0, i * P + k] + w1 * GH[1, i * P + k]
+                     + w2 * GH[2, i * P + k]) + ce[i, k]
+                gi = (w0 * GH[0, (n + i) * P + k] + w1 * GH[1, (n + i) * P + k]
+                      + w2 * GH[2, (n + i) * P + k]) + ce[n + i, k]
+                vi = abs(x) * free[i, k] - free[i, k] + signT[i, k] * gi
+                if vi > vmax or vi != vi:
+                    vmax = vi
+            if vmax < best:
+                best, kbest = vmax, k
+        for i in range(n):
+            x = (w0 * GH[0, i * P + kbest] + w1 * GH[1, i * P + kbest]
+                 + w2 * GH[2, i * P + kbest]) + ce[i, kbest]
+            f[i] = (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x)) * fmax[i]
+    ta0 = ta1 = ta2 = 0.0
+    for j in range(n):
+        ta0 += Tm[0, j] * f[j]
+        ta1 += Tm[1, j] * f[j]
+        ta2 += Tm[2, j] * f[j]
+    return ta0, ta1, ta2
+
+
+@jit
+def _plant(sc, R, u, v, r, ta0, ta1, ta2):
+    """:func:`pfctl.kernel.make_plant` for one row's parameters ``R`` (N_ROW,)."""
+    if sc[_TRUTH] > 0.0:
+        m11, m22, m23 = R[_R_M], R[_R_M + 1], R[_R_M + 2]
+        wv = m22 * v + m23 * r
+        r0 = ta0 - (-wv * r)
+        r1 = ta1 - m11 * u * r
+        r2 = ta2 - (wv * u - m11 * u * v)
+    else:
+        r0, r1, r2 = ta0, ta1, ta2
+    d, e = R[_R_D:_R_D + 9], R[_R_E:_R_E + 9]
+    r0 -= (d[0] + u * e[0]) * u + (d[1] + u * e[1]) * v + (d[2] + u * e[2]) * r
+    r1 -= (d[3] + u * e[3]) * u + (d[4] + u * e[4]) * v + (d[5] + u * e[5]) * r
+    r2 -= (d[6] + u * e[6]) * u + (d[7] + u * e[7]) * v + (d[8] + u * e[8]) * r
+    mi = R[_R_MINV:_R_MINV + 9]
+    return (mi[0] * r0 + mi[1] * r1 + mi[2] * r2, mi[3] * r0 + mi[4] * r1 + mi[5] * r2,
+            mi[6] * r0 + mi[7] * r1 + mi[8] * r2)
+
+
+@jit
+def rhs_into(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, X, out):
+    """``out = dX/dt`` of one row (parameters ``R``) at ``X`` (7,): :func:`pfctl.kernel.make_rhs`
+    (a non-finite state gives non-finite rates, as the reference's)."""
+    x, y, psi, u, v, r, s = X[0], X[1], X[2], X[3], X[4], X[5], X[6]
+    s1, y1, psi_f, kappa = _errors(path, sc, R[_R_K0], x, y, psi, s)
+    sd, r_d, r_dd, e, g, cpf, spf = _guidance(sc, s1, y1, psi_f, kappa, u, v, r)
+    tc0, tc1, tc2 = _law(sc, L, s1, y1, u, v, r, r_d, r_dd, e, g, cpf, spf)
+    ta0, ta1, ta2 = _actuate(sc, Tp, fmax, Tm, GH, ce, free, signT, tc0, tc1, tc2)
+    nd0, nd1, nd2 = _plant(sc, R, u, v, r, ta0, ta1, ta2)
+    cp, sp = cos(psi), sin(psi)
+    length = sc[_LEN]
+    if sc[_CLOSED] == 0.0 and ((s >= length and sd > 0) or (s <= 0 and sd < 0)):
+        sd = 0.0
+    out[0] = cp * u - sp * v + R[_R_C]
+    out[1] = sp * u + cp * v + R[_R_C + 1]
+    out[2] = r
+    out[3], out[4], out[5] = nd0, nd1, nd2
+    out[6] = sd
+
+
+@jit
+def events_into(path, sc, X, g):
+    """:meth:`pfctl.closedloop.ClosedLoop.events` of one state into ``g`` (4,): |y1| and
+    speed limits, finiteness, and (open path) its end; ``g[3] = 1`` on a closed path."""
+    y1 = _errors(path, sc, 0.0, X[0], X[1], X[2], X[6])[1]
+    g[0] = sc[_MAXCT] - abs(y1)
+    a, b, c = abs(X[3]), abs(X[4]), abs(X[5] * sc[_VLEN])
+    m = a if a > b or a != a else b
+    m = m if m > c or m != m else c
+    g[1] = sc[_MAXSP] - m
+    fin = True
+    for i in range(X.size):
+        if not isfinite(X[i]):
+            fin = False
+    g[2] = 1.0 if fin else -1.0
+    g[3] = (sc[_LEN] - X[6] - 1e-6) if sc[_CLOSED] == 0.0 else 1.0
+
+
+def trivial_pack():
+    """The arguments of :func:`pack` for a trivial loop (one segment, no allocator), for
+    loading the compiled functions with the types a real call has."""
+    sc = np.zeros(N_SC)
+    sc[[_LEN, _CLOSED, _PMAX, _TWOMU, _EPS, _GAM, _TM0, _TM1, _TM2]] = 1.0
+    al = (np.zeros((1, 3)), np.ones(1), np.zeros((3, 1)), np.zeros((3, 2)),
+          np.zeros((2, 1)), np.zeros((1, 1)), np.zeros((1, 1)))
+    return (np.zeros((5, 1)), sc, np.zeros((8, 9)), *al, np.zeros((1, N_ROW)))
+
+
+def set_limits(sc, max_cross_track: float, max_speed: float) -> None:
+    """Put the event limits |y1| [m] and speed [m/s] into a packed ``sc``."""
+    sc[_MAXCT], sc[_MAXSP] = max_cross_track, max_speed

@@ -1,0 +1,252 @@
+"""The compiled Dormand-Prince 5(4) loop over many rows (numba): :func:`dopri5_rows`.
+
+For each row (scenario) the loop of :func:`pfctl.ode.dopri5_rows`, in the same steps and
+order: same tableau, initial step (Hairer et al., sec. II.4), RMS error norm, step-size
+control, retreat by 4 on a non-finite state (failing below 1e-9 s), the step and underflow
+budgets, terminal events (those of :meth:`pfctl.closedloop.ClosedLoop.events`) by 50
+bisections on the cubic Hermite interpolant, and output samples from it; the right-hand
+side is the compiled kernel :func:`pfctl.kernel_jit.rhs_into`. Rows are integrated one
+after the other, so a row's result does not depend on the batch it is in (tested
+bitwise). Only :func:`pfctl.simulate.simulate_many` with ``compiled=True`` (the sweep)
+calls it; see :mod:`pfctl.kernel_jit` for the contract and the cost of loading.
+"""
+
+from __future__ import annotations
+
+import time
+from math import isfinite, sqrt
+
+import numpy as np
+
+from .kernel_jit import (
+    N_STATES,
+    available,
+    events_into,
+    jit,
+    pack,
+    rhs_into,
+    set_limits,
+    trivial_pack,
+)
+
+RUNNING, DONE, EVENT, FAILED = 0, 1, 2, 3
+"""Row status codes (those of :func:`pfctl.ode.dopri5_rows`)."""
+FAIL_STEPS, FAIL_UNDERFLOW, FAIL_NONFINITE = 1, 2, 3
+
+@jit
+def _hermite_into(t0, y0, f0, t1, y1, f1, t, out):
+    h = t1 - t0
+    s = (t - t0) / (t1 - t0)
+    h00 = (1 + 2 * s) * (1 - s) ** 2
+    h10 = s * (1 - s) ** 2
+    h01 = s * s * (3 - 2 * s)
+    h11 = s * s * (s - 1)
+    for i in range(y0.size):
+        out[i] = h00 * y0[i] + h * h10 * f0[i] + h01 * y1[i] + h * h11 * f1[i]
+
+
+@jit
+def _rms(x):
+    acc = 0.0
+    for i in range(x.size):
+        acc += x[i] * x[i]
+    return sqrt(acc / x.size)
+
+
+
+_A = np.array([[0.0, 0.0, 0.0, 0.0, 0.0],
+               [1 / 5, 0.0, 0.0, 0.0, 0.0],
+               [3 / 40, 9 / 40, 0.0, 0.0, 0.0],
+               [44 / 45, -56 / 15, 32 / 9, 0.0, 0.0],
+               [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0.0],
+               [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656]])
+_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
+_E = np.array([71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40])
+"""The Dormand-Prince 5(4) tableau of :mod:`pfctl.ode`."""
+
+
+@jit
+def _row(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y0, t_eval, rtol, atol,
+         max_steps, Y, info, tinfo):
+    """One row of :func:`pfctl.ode.dopri5_rows` (the same steps, in the same order):
+    samples into ``Y`` (n_out, 7); ``info = [k_out, status, event, nfev, nsteps, fail]``,
+    ``tinfo = [t_hit, t_fail]``."""
+    n = y0.size
+    n_out = t_eval.size
+    tf = t_eval[n_out - 1]
+    y = y0.copy()
+    k_out = 0
+    while k_out < n_out and t_eval[k_out] <= 0.0:
+        Y[k_out] = y
+        k_out += 1
+    K = np.empty((7, n))
+    f = np.empty(n)
+    tmp = np.empty(n)
+    yi = np.empty(n)
+    y_new = np.empty(n)
+    err = np.empty(n)
+    rhs_into(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y, f)
+    nfev = 1
+    g_prev = np.empty(4)
+    g_new = np.empty(4)
+    gm = np.empty(4)
+    events_into(path, sc, y, g_prev)
+    for i in range(n):
+        tmp[i] = atol + abs(y[i]) * rtol
+    for i in range(n):
+        err[i] = y[i] / tmp[i]
+    d0 = _rms(err)
+    for i in range(n):
+        err[i] = f[i] / tmp[i]
+    d1 = _rms(err)
+    h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
+    for i in range(n):
+        yi[i] = y[i] + h0 * f[i]
+    f1 = np.empty(n)
+    rhs_into(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, yi, f1)
+    nfev += 1
+    for i in range(n):
+        err[i] = (f1[i] - f[i]) / tmp[i]
+    d2 = _rms(err) / h0
+    dm = d1 if d1 > d2 else d2
+    h1 = max(1e-6, h0 * 1e-3) if dm <= 1e-15 else (0.01 / dm) ** 0.2
+    h = min(100 * h0, h1)
+    t = 0.0
+    status, event, nsteps, fail = RUNNING, -1, 0, 0
+    t_hit, t_fail = 0.0, 0.0
+    if t >= tf:
+        status = DONE
+    f_new = np.empty(n)
+    while status == RUNNING:
+        if nsteps >= max_steps:
+            status, fail, t_fail = FAILED, FAIL_STEPS, t
+            break
+        ha = min(h, tf - t)
+        if ha < 1e-12 * max(1.0, abs(t)):
+            status, fail, t_fail = FAILED, FAIL_UNDERFLOW, t
+            break
+        K[0] = f
+        for stage in range(1, 6):
+            for i in range(n):
+                acc = 0.0
+                for q in range(stage):
+                    acc += _A[stage, q] * K[q, i]
+                yi[i] = y[i] + ha * acc
+            rhs_into(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, yi, K[stage])
+        for i in range(n):
+            acc = 0.0
+            for q in range(6):
+                acc += _B[q] * K[q, i]
+            y_new[i] = y[i] + ha * acc
+        rhs_into(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y_new, f_new)
+        K[6] = f_new
+        nfev += 6
+        finite = True
+        for i in range(n):
+            if not (isfinite(y_new[i]) and isfinite(f_new[i])):
+                finite = False
+        for i in range(n):
+            acc = 0.0
+            for q in range(7):
+                acc += _E[q] * K[q, i]
+            err[i] = ha * acc
+            ay, an = abs(y[i]), abs(y_new[i])
+            err[i] = err[i] / (atol + rtol * (ay if ay > an else an))
+        en = _rms(err)
+        if not finite:
+            h = ha * 0.25
+            if h < 1e-9:
+                status, fail, t_fail = FAILED, FAIL_NONFINITE, t
+            continue
+        if en > 1.0:
+            h = ha * max(0.2, 0.9 * en ** -0.2)
+            continue
+        tn = t + ha
+        nsteps += 1
+        events_into(path, sc, y_new, g_new)
+        t_stop = tn
+        best = np.inf
+        for e in range(4):
+            if g_prev[e] >= 0 and g_new[e] < 0:  # bisection on the interpolant
+                lo, hi = t, tn
+                for _ in range(50):
+                    mid = 0.5 * (lo + hi)
+                    _hermite_into(t, y, f, tn, y_new, f_new, mid, yi)
+                    events_into(path, sc, yi, gm)
+                    if gm[e] >= 0:
+                        lo = mid
+                    else:
+                        hi = mid
+                if hi < best:
+                    best, event = hi, e
+        if best < np.inf:
+            status, t_hit, t_stop = EVENT, best, best
+        g_prev[:] = g_new
+        k_new = np.searchsorted(t_eval, t_stop + 1e-12, side="right")
+        for idx in range(k_out, k_new):
+            te = t_eval[idx]
+            if te >= tn:
+                Y[idx] = y_new
+            else:
+                _hermite_into(t, y, f, tn, y_new, f_new, te, Y[idx])
+        if k_new > k_out:
+            k_out = k_new
+        if status == RUNNING:
+            fac = min(10.0, 0.9 * en ** -0.2) if en > 0 else 10.0
+            t = tn
+            y[:] = y_new
+            f[:] = f_new
+            h = ha * fac
+            if t >= tf:
+                status = DONE
+    info[0], info[1], info[2], info[3], info[4], info[5] = (k_out, status, event, nfev,
+                                                            nsteps, fail)
+    tinfo[0], tinfo[1] = t_hit, t_fail
+
+
+@jit
+def _rows(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, rows, Y0, t_eval, rtol, atol,
+          max_steps):
+    N = Y0.shape[0]
+    Y = np.full((N, t_eval.size, Y0.shape[1]), np.nan)
+    info = np.zeros((N, 6), np.int64)
+    tinfo = np.zeros((N, 2))
+    for j in range(N):
+        _row(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, rows[j], Y0[j], t_eval, rtol,
+             atol, max_steps, Y[j], info[j], tinfo[j])
+    return Y, info, tinfo
+
+
+def dopri5_rows(loop, Y0, t_eval, max_cross_track: float, max_speed: float, rtol=1e-6,
+                atol=1e-8, max_steps=1_000_000):
+    """:func:`pfctl.ode.dopri5_rows` of the started ``loop`` (one plant row per row of
+    ``Y0``), compiled; the events of :meth:`pfctl.closedloop.ClosedLoop.events`. Returns
+    ``(results, wall)`` as :func:`pfctl.ode.dopri5_rows` does. Raises
+    :class:`pfctl.kernel.KernelNotCovered` for a loop outside :func:`uncovered`."""
+    from .ode import RowsResult
+
+    packed = pack(loop)
+    set_limits(packed[1], max_cross_track, max_speed)
+    t_eval = np.ascontiguousarray(t_eval, float)
+    wall0 = time.perf_counter()
+    Y, info, tinfo = _rows(*packed, np.ascontiguousarray(Y0, float), t_eval, float(rtol),
+                           float(atol), int(max_steps))
+    wall = time.perf_counter() - wall0
+    names = {DONE: "done", EVENT: "event", FAILED: "failed"}
+    out = []
+    for i in range(len(Y0)):
+        k, st, ev, nfev, nst, fail = (int(v) for v in info[i])
+        tf_ = float(tinfo[i, 1])
+        msg = {FAIL_STEPS: f"too many steps ({max_steps})",
+               FAIL_UNDERFLOW: f"step size underflow at t = {tf_:.6g}",
+               FAIL_NONFINITE: f"non-finite state at t = {tf_:.6g}"}.get(fail, "")
+        out.append(RowsResult(t_eval[:k], Y[i, :k], names[st], ev, float(tinfo[i, 0]), msg,
+                              nfev, nst))
+    return out, wall
+
+
+def warm() -> None:
+    """Load (or compile, once per source change) the compiled functions into this process:
+    one call on a trivial row (the sweep's workers call it in their initializer)."""
+    if available():
+        _rows(*trivial_pack(), np.zeros((1, N_STATES)), np.zeros(1), 1e-6, 1e-8, 10)

@@ -1,0 +1,184 @@
+"""The compiled engine (pfctl.kernel_jit, pfctl.ode_jit) against the pure-Python kernel and
+the batched reference integrator, and its contract (what it refuses).
+
+The compiled right-hand side must equal pfctl.kernel.make_rhs (the reference for it, itself
+tested against ClosedLoop.rhs in tests/test_kernel.py) on the random and saturated states
+of the kernel's tests; a 1e-9 change of one packed constant must be caught. Whole runs must
+follow pfctl.ode.dopri5_rows on the reference (same status and end; states within the
+integration's round-off amplification), and a row's result must not depend on its batch.
+"""
+
+import copy
+
+import numpy as np
+import pytest
+from test_kernel import (
+    LOOP_VARIANTS,
+    TOL,
+    _loop_variant,
+    _spec_variant,
+    end_states,
+    mismatch,
+    random_states,
+)
+
+from pfctl import kernel, kernel_jit, ode_jit
+from pfctl.simulate import _integrate_rows, build_loop, loop_rows, simulate_many
+
+pytest.importorskip("numba")
+
+JIT_SPEC_VARIANTS = ["truth_current", "nominal_current", "paper_law", "ccw_circle",
+                     "waypoints"]
+
+
+def compiled_rhs(loop):
+    """``rhs(t, X)`` of the compiled kernel for a started one-row loop."""
+    packed = kernel_jit.pack(loop)
+
+    def rhs(t, X):
+        out = np.empty(7)
+        kernel_jit.rhs_into(*packed[:-1], packed[-1][0], np.ascontiguousarray(X, float),
+                            out)
+        return out
+
+    return rhs
+
+
+def _started(loop, X):
+    return loop.started(X[0])
+
+
+def _check(loop, seed):
+    assert kernel_jit.uncovered(loop) is None
+    rng = np.random.default_rng(seed)
+    X = np.vstack([random_states(loop, rng), end_states(loop)])
+    loop = _started(loop, X)
+    ref, fast = kernel.make_rhs(loop), compiled_rhs(loop)
+    with np.errstate(all="ignore"):
+        R = np.array([ref(0.0, x) for x in X])
+        K = np.array([fast(0.0, x) for x in X])
+    assert np.all(np.isfinite(R))
+    assert mismatch(K, R) <= TOL
+    return loop, X
+
+
+@pytest.fixture
+def circle(config_design):
+    spec, d = config_design("paper_circle")
+    return spec, d, build_loop(spec, d)
+
+
+def test_compiled_rhs_matches_the_kernel_with_saturation(circle):
+    loop, X = _check(circle[2], 1)
+    alloc = loop.allocator
+    f = loop.evaluate(X)["tau_cmd"] @ alloc.T_pinv.T  # pseudo-inverse thrusts
+
+    assert np.count_nonzero(np.any(np.abs(f) > alloc.f_max, axis=1)) >= 20
+
+
+@pytest.mark.parametrize("name", JIT_SPEC_VARIANTS)
+def test_compiled_rhs_matches_the_kernel_on_variants(config_design, circle_spec_dict,
+                                                     make_spec, name):
+    spec = make_spec(_spec_variant(circle_spec_dict, name))
+    _check(build_loop(spec, config_design("paper_circle")[1]), 2)
+
+
+@pytest.mark.parametrize("name", LOOP_VARIANTS)
+def test_compiled_rhs_matches_the_kernel_on_loop_variants(circle, name):
+    _check(_loop_variant(circle[2], name), 3)
+
+
+def test_a_perturbed_constant_is_detected(circle):
+    loop = circle[2]
+    rng = np.random.default_rng(4)
+    X = random_states(loop, rng)
+    loop = _started(loop, X)
+    packed = kernel_jit.pack(loop)
+    R = np.array([kernel.make_rhs(loop)(0.0, x) for x in X])
+    for arr, idx in ((packed[1], 4), (packed[2], (6, 0)), (packed[-1], (0, 9))):
+        bad = [a.copy() for a in packed]
+        k = next(i for i, a in enumerate(packed) if a is arr)
+        bad[k][idx] *= 1 + 1e-9
+        out = np.empty((len(X), 7))
+        for i, x in enumerate(X):
+            kernel_jit.rhs_into(*bad[:-1], bad[-1][0], x, out[i])
+        assert mismatch(out, R) > TOL, f"packed[{k}][{idx}]"
+
+
+def test_loops_outside_the_contract_are_refused(config_design, circle_spec_dict, make_spec,
+                                                circle):
+    spec = make_spec(_spec_variant(circle_spec_dict, "time_constants"))
+    lag = build_loop(spec, config_design("paper_circle")[1])
+    assert "states" in kernel_jit.uncovered(lag)
+    with pytest.raises(kernel.KernelNotCovered):
+        kernel_jit.pack(lag.started(lag.initial_state(np.zeros(3), np.zeros(3))))
+    # the sweep's call falls back to the reference engines, and says so
+    trajs = simulate_many([spec, spec], config_design("paper_circle")[1], batch_min=2,
+                          compiled=True)
+    assert {t.attrs["integrator_rhs"] for t in trajs} == {"batched"}
+    unstarted = circle[2]
+    with pytest.raises(kernel.KernelNotCovered, match="not started"):
+        kernel_jit.pack(unstarted)
+
+
+def _mc_specs(circle_spec_dict, make_spec, n, max_cross_track=None):
+    rng = np.random.default_rng(7)
+    out = []
+    for _ in range(n):
+        d = _spec_variant(copy.deepcopy(circle_spec_dict), "truth_current")
+        sim = d["simulation"]
+        sim["plant"] = dict(sim["plant"], M_scale=list(rng.uniform(0.8, 1.2, 3)),
+                            D_scale=list(rng.uniform(0.8, 1.2, 3)),
+                            current=dict(speed=float(rng.uniform(0, 0.3)),
+                                         direction=float(rng.uniform(0, 6.28))))
+        away = max_cross_track is not None and len(out) % 2  # heading west, away from it
+        sim["initial"] = dict(x=float(rng.uniform(-680, -640)), y=float(rng.uniform(-50, 50)),
+                              psi=3.0 if away else float(rng.uniform(-0.5, 0.5)), u=2.0,
+                              v=0.0, r=0.0)
+        sim["t_final"], sim["rtol"], sim["atol"] = 150.0, 1e-8, 1e-10  # as sweep_mc
+        if max_cross_track is not None:
+            sim["max_cross_track"] = max_cross_track
+        out.append(make_spec(d))
+    return out
+
+
+def _runs(specs, design, compiled):
+    loop = loop_rows(specs, design)
+    return _integrate_rows(loop, specs, compiled=compiled)[1]
+
+
+@pytest.mark.parametrize("limit", [None, 390.0])
+def test_compiled_runs_follow_the_batched_reference(config_design, circle_spec_dict,
+                                                    make_spec, limit):
+    """Same status, end and sample count; states within 1e-6 of their scale (the batched
+    reference and the scalar kernel differ from each other by as much: the saturated
+    allocation makes the step sequence sensitive to round-off). ``limit``: a cross-track
+    limit some runs cross (terminal event, located by bisection)."""
+    design = config_design("paper_circle")[1]
+    specs = _mc_specs(circle_spec_dict, make_spec, 6, limit)
+    ref, jit = _runs(specs, design, False), _runs(specs, design, True)
+    statuses = set()
+    for a, b in zip(ref, jit):
+        statuses.add(a.status)
+        assert a.status == b.status and a.X.shape == b.X.shape
+        assert b.stats.rhs == "compiled" and a.stats.rhs == "batched"
+        assert abs(a.stats.t_end - b.stats.t_end) <= 1e-6 * max(1.0, a.stats.t_end)
+        scale = np.max(np.abs(a.X), axis=0) + 1.0
+        assert np.max(np.abs(a.X - b.X) / scale) < 1e-6
+        assert abs(a.stats.nfev - b.stats.nfev) <= 0.05 * a.stats.nfev
+    if limit is not None:
+        assert len(statuses) == 2  # some runs end at the limit, some do not
+
+
+def test_a_row_does_not_depend_on_its_batch(config_design, circle_spec_dict, make_spec):
+    design = config_design("paper_circle")[1]
+    specs = _mc_specs(circle_spec_dict, make_spec, 4)
+    many = _runs(specs, design, True)
+    for i in (0, 3):
+        one = _runs([specs[i]], design, True)[0]
+        assert np.array_equal(one.X, many[i].X) and one.stats.nfev == many[i].stats.nfev
+
+
+def test_warm_loads_without_error():
+    ode_jit.warm()
+    assert kernel_jit.available()
