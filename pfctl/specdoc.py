@@ -143,6 +143,37 @@ def _cell(text: str) -> str:
     return " ".join(text.split()).replace("|", "\\|")
 
 
+def _own_attribute_docs(cls) -> dict[str, str]:
+    """The docstrings under the annotated attributes of one class body (as pydantic's
+    ``use_attribute_docstrings`` reads them: the string right after ``name: type``)."""
+    import ast
+    import inspect
+    import textwrap
+
+    try:
+        src = textwrap.dedent(inspect.getsource(cls))
+    except (OSError, TypeError):
+        return {}
+    node = ast.parse(src).body[0]
+    out: dict[str, str] = {}
+    body = getattr(node, "body", [])
+    for prev, stmt in zip(body, body[1:]):
+        if (isinstance(prev, ast.AnnAssign) and isinstance(prev.target, ast.Name)
+                and isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Constant)
+                and isinstance(stmt.value.value, str)):
+            out[prev.target.id] = inspect.cleandoc(stmt.value.value)
+    return out
+
+
+def attribute_docs(model) -> dict[str, str]:
+    """Field name -> docstring of a model, its bases' first (a subclass's own wins)."""
+    out: dict[str, str] = {}
+    for cls in reversed(model.__mro__):
+        if isinstance(cls, type) and issubclass(cls, BaseModel) and cls is not BaseModel:
+            out.update(_own_attribute_docs(cls))
+    return out
+
+
 def render_models(root, header: list[str]) -> str:
     """Markdown: ``header`` lines, then one table per model reachable from ``root``."""
     lines = list(header)
@@ -151,12 +182,13 @@ def render_models(root, header: list[str]) -> str:
         if m.__doc__ and m.__doc__ is not BaseModel.__doc__:
             lines += [" ".join(m.__doc__.split()), ""]
         lines += ["| key | type | default | description |", "|---|---|---|---|"]
+        docs = attribute_docs(m)
         for name, f in m.model_fields.items():
             typ = type_text(f.annotation, f.metadata)
             if f.discriminator:
                 typ += f" (chosen by `{f.discriminator}`)"
             lines.append(f"| `{name}` | {_cell(typ)} | {_cell(_default_text(f))} | "
-                         f"{_cell(f.description or '')} |")
+                         f"{_cell(f.description or docs.get(name, ''))} |")
         lines.append("")
     return "\n".join(lines)
 

@@ -33,11 +33,13 @@ TimeConstant = Annotated[float, Field(ge=0, le=60, allow_inf_nan=False)]
 
 class StrictModel(BaseModel):
     """Base of every spec and study model: unknown keys are errors, values are frozen,
-    never coerced, finite, and each field's docstring is its description."""
+    never coerced, finite. Each field's docstring is its description in docs/spec.md
+    (read from the source by :func:`pfctl.specdoc.attribute_docs`, not at import:
+    pydantic's ``use_attribute_docstrings`` parses every model's source, ~50 ms of each
+    command's start, issue 16)."""
 
     model_config = ConfigDict(
         extra="forbid", frozen=True, strict=True, allow_inf_nan=False,
-        use_attribute_docstrings=True,
     )
 
 
