@@ -7,8 +7,9 @@ processes, and the arithmetic floor of one rhs evaluation (:func:`python_floor`,
 :func:`numpy_floor`). Prints the design, the 400 s circle capture against a naive
 fixed-step Euler loop at 50 Hz (the way common marine simulators integrate; logging into
 a preallocated array) with the fair ratio (pfctl's kernel on both sides) and its
-breakdown, the whole ``pfctl design`` / ``simulate --no-plot`` / ``--help`` processes, and
-the batched sweep engine.
+breakdown, the same run on the compiled engine (:mod:`pfctl.ode_jit`, what sweeps use)
+against the naive loop (with the scalar kernel, and compiled too), the whole ``pfctl
+design`` / ``simulate --no-plot`` / ``--help`` processes, and the sweep engines.
 """
 
 from __future__ import annotations
@@ -131,9 +132,10 @@ def _per_evaluation(rhs, states, repeat=REPEAT) -> float:
 
 
 def benchmark(n: int = 16, study=None) -> dict:
-    """Scenarios per second of the batched engine and of a one-at-a-time loop of
-    :func:`pfctl.simulate.simulate` on the same ``n`` scenarios (the first ``n`` of
-    ``configs/sweep_mc.yaml``), in one process; and their ratio and agreement.
+    """Scenarios per second of the batched engine, of the compiled one (the sweep's, when
+    numba is installed) and of a one-at-a-time loop of :func:`pfctl.simulate.simulate` on
+    the same ``n`` scenarios (the first ``n`` of ``configs/sweep_mc.yaml``), in one
+    process; and their ratios and agreement.
 
     Both sides simulate and record every signal (no verification, no files).
     """
@@ -155,9 +157,21 @@ def benchmark(n: int = 16, study=None) -> dict:
     ts = time.perf_counter() - t0
     dy = max(abs(float(a["errors"][-1, 1]) - float(b["errors"][-1, 1]))
              for a, b in zip(batched, serial))
-    return {"scenarios": len(specs), "batched_per_s": len(specs) / tb,
-            "one_at_a_time_per_s": len(specs) / ts, "ratio": ts / tb,
-            "max_final_y1_difference_m": dy}
+    out = {"scenarios": len(specs), "batched_per_s": len(specs) / tb,
+           "one_at_a_time_per_s": len(specs) / ts, "ratio": ts / tb,
+           "max_final_y1_difference_m": dy}
+    from . import kernel_jit
+
+    if kernel_jit.available():  # the sweep's engine (simulate and record, as above)
+        simulate_many(specs[:2], design, compiled=True)  # loads the compiled functions
+        t0 = time.perf_counter()
+        comp = simulate_many(specs, design, compiled=True)
+        tc = time.perf_counter() - t0
+        out.update(compiled_per_s=len(specs) / tc, compiled_ratio=ts / tc,
+                   compiled_max_final_y1_difference_m=max(
+                       abs(float(a["errors"][-1, 1]) - float(b["errors"][-1, 1]))
+                       for a, b in zip(comp, serial)))
+    return out
 
 
 def _process(cmd, cwd=None) -> tuple[float, float]:
@@ -173,6 +187,41 @@ def _process(cmd, cwd=None) -> tuple[float, float]:
         r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpus.append(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime)
     return statistics.median(walls), statistics.median(cpus)
+
+
+def _compiled_figures(loop, spec, X0, tf, rate, t_naive, t_naive_k, nfev, X):
+    """The compiled engine (:mod:`pfctl.ode_jit`, what sweeps use) on the same run, against
+    the naive Euler loop: printed; returns its cost per rhs evaluation [s] (None without
+    numba)."""
+    from . import kernel_jit, ode_jit
+
+    if not kernel_jit.available():
+        print("compiled engine: numba not installed; skipped")
+        return None
+    sim = spec.simulation
+    t_eval = np.linspace(0.0, tf, int(np.floor(tf * sim.output_rate + 1e-9)) + 1)
+
+    def run():
+        return ode_jit.dopri5_rows(loop, X0[None], t_eval, sim.max_cross_track,
+                                   sim.max_speed, rtol=sim.rtol, atol=sim.atol)[0][0]
+
+    t_load = time.perf_counter()
+    ode_jit.warm()
+    ode_jit.euler(loop, X0, 1.0, rate)
+    t_load = time.perf_counter() - t_load
+    t_c, r = _median_time(run)
+    t_e, (Xe, _) = _median_time(lambda: ode_jit.euler(loop, X0, tf, rate))
+    dX = float(np.max(np.abs(r.y[-1] - X[-1])))
+    print(f"compiled pfctl's DOPRI5 loop and kernel compiled (numba, what sweeps use; "
+          f"loading it took {t_load:.2f} s in this process): {1e3 * t_c:.2f} ms wall "
+          f"({r.nfev} rhs evaluations; last state within {dX:.1e} of the scalar run)")
+    print(f"ratio   FAIR, compiled: naive Euler with pfctl's scalar kernel / compiled pfctl: "
+          f"{t_naive_k:.3f} s / {1e3 * t_c:.2f} ms = {t_naive_k / t_c:.0f}x; with the "
+          f"reference rhs: {t_naive / t_c:.0f}x")
+    print(f"ratio   naive Euler compiled too (its loop and the compiled kernel, log "
+          f"preallocated) / compiled pfctl: {1e3 * t_e:.2f} ms / {1e3 * t_c:.2f} ms = "
+          f"{t_e / t_c:.1f}x (the integration strategy alone, both compiled)")
+    return t_c / r.nfev
 
 
 def main() -> None:
@@ -241,6 +290,8 @@ def main() -> None:
     print(f"    same rhs in both: reference  naive {t_naive:.3f} s / pfctl {t_sim_ref:.3f} s "
           f"= {t_naive / t_sim_ref:.1f}x (the integration strategy alone)")
 
+    compiled = _compiled_figures(loop, spec, X0, tf, rate, t_naive, t_naive_k, nfev, X)
+
     fl_py, fl_np = python_floor(), numpy_floor()
     print(f"floor   one rhs evaluation is ~{FLOOR_FLOPS} flops + {FLOOR_TRANSCENDENTAL} "
           f"transcendental calls: a tight pure-Python loop of that arithmetic takes "
@@ -248,6 +299,10 @@ def main() -> None:
     print(f"        scalar kernel {1e6 * c_ker:.1f} us per evaluation = "
           f"{c_ker / fl_py:.2f}x the Python floor; reference rhs {1e6 * c_ref:.1f} us = "
           f"{c_ref / fl_py:.1f}x")
+    if compiled is not None:
+        print(f"        compiled kernel (in pfctl's compiled DOPRI5 loop) "
+              f"{1e9 * compiled:.0f} ns per evaluation = {compiled / fl_py:.3f}x the Python "
+              f"floor, {compiled / fl_np:.2f}x the numpy-per-row floor")
 
     with tempfile.TemporaryDirectory() as tmp:
         run = Path(tmp) / "run"
@@ -266,9 +321,11 @@ def main() -> None:
 
     b = benchmark()
     per = 1.0 / b["batched_per_s"]
+    per_c = 1.0 / b["compiled_per_s"] if "compiled_per_s" in b else float("nan")
     print("sweep   " + ", ".join(f"{k}: {v:.3g}" if isinstance(v, float) else f"{k}: {v}"
                                  for k, v in b.items())
-          + f"; batched {1e3 * per:.1f} ms per scenario ({vs(per)})")
+          + f"; batched {1e3 * per:.1f} ms per scenario ({vs(per)}), compiled "
+          f"{1e3 * per_c:.1f} ms ({vs(per_c)}), simulate and record only")
     base2 = statistics.median(baseline_loop() for _ in range(REPEAT))
     print(f"baseline fixed numpy loop again at the end: {base2:.3f} s "
           f"({base2 / base:.2f}x the first: the machine's load changed by that much)")

@@ -250,3 +250,25 @@ def warm() -> None:
     one call on a trivial row (the sweep's workers call it in their initializer)."""
     if available():
         _rows(*trivial_pack(), np.zeros((1, N_STATES)), np.zeros(1), 1e-6, 1e-8, 10)
+
+
+@jit
+def _euler(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, X, dt, n):
+    log = np.empty((n, 2 * X.size))
+    dX = np.empty(X.size)
+    for k in range(n):
+        rhs_into(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, X, dX)
+        log[k, :X.size] = X
+        log[k, X.size:] = dX
+        X = X + dt * dX
+    return X, log
+
+
+def euler(loop, X0, t_final: float, rate: float = 50.0):
+    """The naive baseline of ``make bench`` (:func:`pfctl.bench.naive_euler`) compiled:
+    fixed-step explicit Euler at ``rate`` Hz on the compiled rhs of the started one-row
+    ``loop``, logging state and rate of every step into a preallocated array. Returns
+    ``(X_final, log)``."""
+    packed = pack(loop)
+    n = int(round(t_final * rate))
+    return _euler(*packed[:-1], packed[-1][0], np.array(X0, float), 1.0 / rate, n)

@@ -14,6 +14,10 @@ def test_benchmark_reports_both_rates():
     assert b["batched_per_s"] > 0 and b["one_at_a_time_per_s"] > 0
     assert b["ratio"] == pytest.approx(b["batched_per_s"] / b["one_at_a_time_per_s"])
     assert b["max_final_y1_difference_m"] < 1e-6
+    if "compiled_per_s" in b:
+        assert b["compiled_ratio"] == pytest.approx(b["compiled_per_s"]
+                                                    / b["one_at_a_time_per_s"])
+        assert b["compiled_max_final_y1_difference_m"] < 1e-6
 
 
 
@@ -32,6 +36,26 @@ def test_naive_euler_is_euler_and_logs_every_step():
     np.testing.assert_allclose(log[:, 3:], -log[:, :3], rtol=0, atol=0)
     np.testing.assert_allclose(X, (1 - 0.02) ** 100 * X0, rtol=1e-12)
     assert log.shape == (100, 6) and in_rhs >= 0
+
+
+def test_compiled_euler_is_the_same_euler(config_design):
+    """The compiled naive baseline (pfctl.ode_jit.euler) takes the steps of naive_euler on
+    the scalar kernel (same rhs to round-off, same update): equal to round-off."""
+    import numpy as np
+
+    pytest.importorskip("numba")
+    from pfctl import ode_jit
+    from pfctl.bench import naive_euler
+    from pfctl.kernel import make_rhs
+    from pfctl.simulate import build_loop, start
+
+    spec, d = config_design("paper_circle")
+    loop, X0 = start(build_loop(spec, d), spec)
+    X, log = ode_jit.euler(loop, X0, 20.0)
+    Xp, logp, _ = naive_euler(make_rhs(loop), X0, 20.0)
+    assert log.shape == logp.shape == (1000, 14)
+    np.testing.assert_allclose(log, logp, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(X, Xp, rtol=1e-10)
 
 
 @pytest.mark.slow
