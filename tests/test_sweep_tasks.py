@@ -33,6 +33,9 @@ def test_row_checks_equal_a_full_verify_run():
         combined = dchecks + [c for c in verify_run(tasks._coarse(s), d, tr.data, tr.attrs)
                               if c.name not in names]
         assert [c.to_dict() for c in combined] == [c.to_dict() for c in full]
+        # what the task computes per scenario: the run's checks only (run_only)
+        run_only = verify_run(tasks._coarse(s), d, tr.data, tr.attrs, run_only=True)
+        assert [c.to_dict() for c in dchecks + run_only] == [c.to_dict() for c in full]
         assert row["verify_status"] == overall(full)
         perf = {c.name: c for c in full}["performance"].detail
         assert row["final_abs_y1"] == perf["final_abs_y1"]

@@ -94,12 +94,15 @@ def _replay(loop, sim, spec, rtol: float, atol: float) -> dict | None:
                           rtol, atol)
 
 
-def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None) -> list[Check]:
+def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
+               run_only: bool = False) -> list[Check]:
     """Every check the files support. ``A_of_theta`` overrides the vessel model's A.
 
     ``sim``: the run's signals (a ``sim.h5``'s datasets or a trajectory's ``data``); only
     its raw state (``t, eta, nu, xc``, the lagged ``thrust``) is trusted, every other
-    signal is recomputed and compared ("recorded signals").
+    signal is recomputed and compared ("recorded signals"). ``run_only``: only the checks
+    of the run, without the run-independent ones that ``verify_run(spec, design)`` gives
+    (a sweep computes those once per design).
     """
     from ..simulate import build_loop
 
@@ -111,7 +114,8 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None) -> list[
     grid = parameter_grid(design, v.grid_points, ves.q_range,
                           v.q_points if ves.inertia_uncertain else 2)
     law = model.guidance
-    checks = [check_c2(design, A_of_theta, grid, B_of_theta),
+    checks = [] if run_only and sim is not None else [
+              check_c2(design, A_of_theta, grid, B_of_theta),
               check_c3(design, A_of_theta, grid, B_of_theta),
               *([check_descriptor(design)]
                 if design.attrs.get("c2_form") == "descriptor" else []),
