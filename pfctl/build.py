@@ -67,34 +67,68 @@ def build(spec: Spec, source: str | None = None) -> Model:
     return Model(vessel=ves, path=path, guidance=KinematicLaw.from_spec(spec.guidance))
 
 
-def check_model(spec: Spec, source: str | None = None) -> None:
+def check_model(spec: Spec, source: str | None = None, start: bool = True) -> None:
     """The checks of :func:`build`, building only what they need (for validation).
 
     A spec without waypoints or inertia uncertainty builds nothing here, so validating a
     spec whose numbers are valid but extreme (entries near 1e308) cannot overflow.
+    ``start=False``: without :func:`check_start` (the caller checks many starts at once,
+    :func:`check_starts`).
     """
     if spec.path.type == "waypoints":
         build_path(spec.path, source)
     if any(u.M_coef is not None for u in spec.vessel.uncertainty):
         build_vessel(spec, source)
     check_tau_max(spec, source)
-    check_start(spec, source)
+    if start:
+        check_start(spec, source)
 
 
-def check_start(spec: Spec, source: str | None = None) -> None:
+def _start_y1(specs: list[Spec], source: str | None = None) -> np.ndarray:
+    """``|y1|`` at ``t = 0`` of each spec's start; the specs share one path spec."""
+    from .guidance import path_errors
+
+    path = build_path(specs[0].path, source)
+    eta = np.array([[s.simulation.initial.x, s.simulation.initial.y,
+                     s.simulation.initial.psi] for s in specs], float)
+    with np.errstate(all="ignore"):
+        s0 = path.closest(eta[:, :2])
+        return np.abs(path_errors(eta, s0, path)[1])
+
+
+def check_starts(specs: list[Spec], source: str | None = None) -> list[SpecError | None]:
+    """:func:`check_start` of many specs, their error (or None) each: the closest path
+    points of all starts that share a path in one vectorized search (a study's expansion
+    checked one start at a time, ~3 ms each). A start whose ``|y1|`` lies within 1e-9
+    (relative) of ``max_cross_track`` is decided by :func:`check_start` itself, so the
+    decisions and messages are those of :func:`check_start`."""
+    y1 = np.full(len(specs), np.nan)
+    groups: dict[str, list[int]] = {}
+    for i, s in enumerate(specs):
+        groups.setdefault(s.path.model_dump_json(), []).append(i)
+    for idx in groups.values():
+        y1[idx] = _start_y1([specs[i] for i in idx], source)
+    out: list[SpecError | None] = []
+    for s, y in zip(specs, y1):
+        lim = s.simulation.max_cross_track
+        try:
+            check_start(s, source, float(y) if y <= lim * (1 - 1e-9) else None)
+            out.append(None)
+        except SpecError as exc:
+            out.append(exc)
+    return out
+
+
+def check_start(spec: Spec, source: str | None = None, y1: float | None = None) -> None:
     """The initial state lies within the run's terminal limits (issue 17, D05): the events
     fire on a crossing only, so a start beyond ``max_cross_track`` or ``max_speed`` would
     otherwise never end the run. Refused at load, naming both keys (nothing is designed or
-    written); :func:`pfctl.simulate.integrate` checks the same at ``t = 0`` for sweeps."""
-    from .guidance import path_errors
-
+    written); :func:`pfctl.simulate.integrate` checks the same at ``t = 0`` for sweeps.
+    ``y1``: the start's ``|y1|`` [m] when the caller has it (:func:`check_starts`)."""
     sim = spec.simulation
     i0 = sim.initial
-    path = build_path(spec.path, source)
-    eta = np.array([[i0.x, i0.y, i0.psi]])
-    with np.errstate(all="ignore"):
-        s0 = path.closest(eta[:, :2])
-        y1 = float(np.abs(path_errors(eta, s0, path)[1]).max())
+    if y1 is None:
+        y1 = float(_start_y1([spec], source).max())
     if not y1 <= sim.max_cross_track:
         raise SpecError("simulation.initial", f"the start is {y1:.6g} m off the path (|y1| at "
                         f"t = 0), beyond simulation.max_cross_track = {sim.max_cross_track:g} m;"

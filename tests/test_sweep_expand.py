@@ -127,3 +127,37 @@ def test_expansion_is_lazy(tmp_path):
     first = [next(it) for _ in range(3)]
     assert [s.index for s in first] == [0, 1, 2]
     assert first[1].spec.simulation.initial.x == pytest.approx(-700.0 + 200.0 / 99999)
+
+
+def test_starts_checked_in_blocks_as_one_at_a_time(tmp_path, monkeypatch):
+    """Monte Carlo starts are checked together (build.check_starts, blocks of
+    expand.START_BLOCK): the same valid and invalid scenarios, messages and hashes as the
+    one-at-a-time check (build.check_start); starts on both sides of max_cross_track, a
+    block boundary inside the study."""
+    import importlib
+
+    expand_mod = importlib.import_module("pfctl.sweep.expand")
+    one = expand_mod._sample
+
+    text = """
+base: base.yaml
+set:
+  simulation.max_cross_track: 360.0
+monte_carlo:
+  samples: 40
+  seed: 3
+  parameters:
+    simulation.initial.x: {dist: uniform, low: -700.0, high: -600.0}
+    simulation.initial.y: {dist: uniform, low: -100.0, high: 100.0}
+"""
+    st = sweep.load_study(study_file(tmp_path, text))
+    monkeypatch.setattr(expand_mod, "START_BLOCK", 7)
+    blocks = sweep.expand(st)
+    monkeypatch.setattr(expand_mod, "check_starts", lambda specs: [None] * len(specs))
+    monkeypatch.setattr(expand_mod, "_sample", lambda *a, start=True: one(*a))  # full check
+    ones = sweep.expand(st)
+    bad = [s for s in blocks if s.invalid is not None]
+    assert 5 <= len(bad) <= 35 and all("max_cross_track = 360" in s.invalid for s in bad)
+    assert [(s.hash, s.invalid, s.design) for s in blocks] == \
+        [(s.hash, s.invalid, s.design) for s in ones]
+

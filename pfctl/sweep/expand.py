@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
+from ..build import check_starts
 from ..errors import InputError, SpecError
 from ..io.yamlspec import UNION_TAGS, check_model, validation_text
 from ..spec import Spec
@@ -244,10 +245,10 @@ def _keys(study: Study, base: dict):
     return sets, axes, mc
 
 
-def _sample(index: int, data: dict, vals: dict, code: str) -> Scenario:
+def _sample(index: int, data: dict, vals: dict, code: str, start: bool = True) -> Scenario:
     try:
         spec = Spec.model_validate(data)
-        check_model(spec)
+        check_model(spec, start=start)
     except ValidationError as exc:
         loc, msg = validation_text(exc)
         return Scenario(index, vals, None, scenario_hash(json.loads(canonical_json(data)),
@@ -314,15 +315,31 @@ def _tree_copy(data):
     return pickle.loads(pickle.dumps(data, protocol=pickle.HIGHEST_PROTOCOL))
 
 
+START_BLOCK = 256
+"""Monte Carlo samples whose starts are checked together (:func:`pfctl.build.check_starts`:
+one vectorized closest-point search instead of one per sample); bounds the memory."""
+
+
 def _samples_at(index0, data_g, values, mc, samples, n_mc, code) -> Iterator[Scenario]:
-    for i in range(n_mc):
-        data = _tree_copy(data_g)
-        vals = dict(values, sample=i)
-        for p in mc:
-            v = float(samples[p.key][i])
-            assign(data, p, v)
-            vals[p.key] = v
-        yield _sample(index0 + i, data, vals, code)
+    for b0 in range(0, n_mc, START_BLOCK):
+        block, datas = [], []
+        for i in range(b0, min(b0 + START_BLOCK, n_mc)):
+            data = _tree_copy(data_g)
+            vals = dict(values, sample=i)
+            for p in mc:
+                v = float(samples[p.key][i])
+                assign(data, p, v)
+                vals[p.key] = v
+            block.append(_sample(index0 + i, data, vals, code, start=False))
+            datas.append(data)
+        ok = [j for j, sc in enumerate(block) if sc.spec is not None]
+        for j, err in zip(ok, check_starts([block[j].spec for j in ok])):
+            if err is not None:  # as _sample makes it for a SpecError
+                sc = block[j]
+                block[j] = Scenario(sc.index, sc.values, None, scenario_hash(
+                    json.loads(canonical_json(datas[j])), code), "",
+                    invalid=f"{err.path}: {err.message}")
+        yield from block
 
 
 def expand(study: Study) -> list[Scenario]:
