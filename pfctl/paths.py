@@ -116,12 +116,14 @@ class Path:
         P = self.point(s)
         j = np.array([int(np.argmin(np.sum((P - p) ** 2, axis=-1))) for p in pts], int)
         lo, hi = s[np.maximum(j - 1, 0)], s[np.minimum(j + 1, n)]
+        k = len(pts)
+        both = np.concatenate([pts, pts])
         for _ in range(60):  # golden-section refinement on the bracket
             a = hi - 0.618033988749895 * (hi - lo)
             b = lo + 0.618033988749895 * (hi - lo)
-            fa = np.sum((self.point(a) - pts) ** 2, axis=-1)
-            fb = np.sum((self.point(b) - pts) ** 2, axis=-1)
-            left = fa < fb
+            # both probes in one evaluation (elementwise: the same numbers as two calls)
+            f = np.sum((self.point(np.concatenate([a, b])) - both) ** 2, axis=-1)
+            left = f[:k] < f[k:]
             hi = np.where(left, b, hi)
             lo = np.where(left, lo, a)
         out = 0.5 * (lo + hi)
