@@ -3,8 +3,8 @@
 Why: after the vectorized verify and the batched engine, a sweep's integration is still
 tens of ms of Python per scenario. The physical cost is far lower (one rhs evaluation is
 ~480 floating-point operations), so the sweep's integration runs as one compiled
-function (:func:`pfctl.ode_jit.dopri5_rows`): for each row (scenario) the Dormand-Prince 5(4) loop of
-:func:`pfctl.ode.dopri5_rows` (same tableau, initial step, error norm, step control,
+function (:func:`pfctl.ode_jit.dopri5_rows`): for each row (scenario) the Dormand-Prince
+5(4) loop of :func:`pfctl.ode.dopri5_rows` (same tableau, initial step, error norm, step control,
 retreat on a non-finite state, terminal events by bisection on the cubic Hermite
 interpolant, output samples from it), on the right-hand side of :mod:`pfctl.kernel`
 written again in the same expressions. A row's result does not depend on the batch.
@@ -73,11 +73,19 @@ _R_MINV, _R_D, _R_E, _R_M, _R_C, _R_K0 = 0, 9, 18, 27, 30, 32
 N_ROW = 33
 
 
+JIT_LAWS = ("feedforward", "paper")
+"""The laws :func:`_law` implements: its own list (a law added to
+:data:`pfctl.kernel.KERNEL_LAWS` is refused here until it has its branch; never run as
+another law)."""
+
+
 def uncovered(loop) -> str | None:
     """Why the compiled engine does not cover ``loop`` (None: it does)."""
     why = kernel_uncovered(loop) if loop.rows.n == 1 else kernel_uncovered(loop.take([0]))
     if why is not None:
         return why
+    if loop.controller.law not in JIT_LAWS:
+        return f"law {loop.controller.law!r} is not compiled; {', '.join(JIT_LAWS)} are"
     if loop.n_states != N_STATES:
         return f"{loop.n_states} states (thrust or controller states) are not compiled"
     if loop.allocator is not None and loop.allocator.sets is None:

@@ -9,6 +9,7 @@ integration's round-off amplification), and a row's result must not depend on it
 """
 
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
@@ -103,6 +104,15 @@ def test_a_perturbed_constant_is_detected(circle):
         for i, x in enumerate(X):
             kernel_jit.rhs_into(*bad[:-1], bad[-1][0], x, out[i])
         assert mismatch(out, R) > TOL, f"packed[{k}][{idx}]"
+
+
+def test_the_compiled_laws_are_the_kernels_and_others_are_refused(circle):
+    """A law the kernel gains must get its compiled branch before it is compiled."""
+    assert kernel_jit.JIT_LAWS == kernel.KERNEL_LAWS
+    loop = circle[2]
+    other = dataclasses.replace(loop, controller=dataclasses.replace(
+        loop.controller, law="feedforward_current"))
+    assert "feedforward_current" in kernel_jit.uncovered(other)
 
 
 def test_loops_outside_the_contract_are_refused(config_design, circle_spec_dict, make_spec,
