@@ -17,8 +17,10 @@ from .study import CAPTURE_LEVEL, RESULT_COLUMNS, STEADY_WINDOW
 def simulate_many(specs: list[Spec], design) -> list:
     """The batched engine (the one place the sweep calls it).
 
-    A scenario's result depends on the batch it is integrated in, at round-off (measured
-    on sweep_mc: 2e-12..9e-12 relative in eta/nu after 200 s): the engine's 2-D products
+    The compiled engine (:mod:`pfctl.ode_jit`, numba installed) takes every group it covers,
+    whatever its size; a row's result does not depend on its batch there. On the reference
+    engines a scenario's result depends on the batch it is integrated in, at round-off
+    (measured on sweep_mc: 2e-12..9e-12 relative in eta/nu after 200 s): the engine's 2-D products
     ``(n, 3) @ (3, m)`` go to BLAS gemm for two or more active rows and to gemv for one,
     and the two kernels accumulate differently (1 ulp), which the integration amplifies.
     Hence the runner fixes the chunks by the study (:func:`pfctl.sweep.plan_chunks`) and
