@@ -46,12 +46,11 @@ BATCHED_METHODS = ("DOPRI5", "RK45")
 :func:`pfctl.ode.dopri5`: exact for DOPRI5, within the tolerances for scipy's RK45);
 others run one at a time."""
 BATCH_MIN = 19
-"""Smallest group worth a batch (the sweep passes it to :func:`simulate_many` as
-``batch_min``); smaller groups are faster one at a time on the scalar kernel. Measured
-on sweep_mc scenarios (2-core machine, CPU time per scenario, issue 16): scalar 102 ms;
-batched 1502 (1 row), 427 (4), 229 (8), 115 (16), 66 (32), 41 ms (64), i.e. about
-``17 + 1570/k`` ms, equal to the scalar kernel at k = 18.4. The choice depends only on
-the group, so a study with fixed chunks stays reproducible."""
+"""Smallest group worth a batch on the reference engine (the sweep passes it to
+:func:`simulate_many` as ``batch_min``; the compiled engine takes any size). Measured on
+sweep_mc (CPU per scenario, issue 16): scalar kernel 102 ms; batched 1502 (1 row), 427
+(4), 115 (16), 41 ms (64), about ``17 + 1570/k``, equal at k = 18.4. The choice depends
+only on the group, so a study with fixed chunks stays reproducible."""
 MAX_STEPS = 100_000
 """Step budget: accepted steps after which a run ends as ``failed`` (:func:`pfctl.ode.dopri5`,
 :func:`pfctl.ode.dopri5_rows`). A physical run takes about one step per second of
@@ -380,11 +379,10 @@ def _integrate_rows(loop: ClosedLoop, specs: list[Spec], compiled: bool = False
         return loop.events(Y, sim.max_cross_track, sim.max_speed)
 
     if compiled:
-        from . import ode_jit
+        from .ode_jit import dopri5_rows as engine
 
-        results, wall = ode_jit.dopri5_rows(loop, X0, _t_eval(sim), sim.max_cross_track,
-                                               sim.max_speed, rtol=sim.rtol, atol=sim.atol,
-                                               max_steps=MAX_STEPS)
+        results, wall = engine(loop, X0, _t_eval(sim), sim.max_cross_track, sim.max_speed,
+                               rtol=sim.rtol, atol=sim.atol, max_steps=MAX_STEPS)
     else:
         results, wall = dopri5_rows(rhs, events, X0, _t_eval(sim), rtol=sim.rtol,
                                     atol=sim.atol, max_steps=MAX_STEPS)
@@ -408,26 +406,28 @@ def _integrate_rows(loop: ClosedLoop, specs: list[Spec], compiled: bool = False
         elif r.status == "failed":
             st = RunStatus.FAILED
             msg = f"integrator failed at t = {te:.4g} s: {_diagnosis(r.message)}"
-        stats = IntegratorStats(method="DOPRI5", nfev=r.nfev, njev=0, nlu=0,
+        stats = IntegratorStats(method="DOPRI5", nfev=r.nfev, njev=0, nlu=0, batch_size=N,
                                 wall_time=wall / N, rtol=sim.rtol, atol=sim.atol, t_end=te,
-                                batch_size=N,
                                 rhs=RhsKind.COMPILED if compiled else RhsKind.BATCHED)
         out.append(Integration(ti, Xi, st, msg, stats))
     return loop, out
+
+
+def _jit_covers(loop: ClosedLoop) -> bool:
+    from .kernel_jit import uncovered  # numba's import (~0.3 s) only where it is asked for
+
+    return uncovered(loop) is None
 
 
 def simulate_many(specs: list[Spec], design, batch_min: int = 1,
                   compiled: bool = False) -> list[Trajectory]:
     """:func:`simulate` for many specs sharing ``design``, in batches.
 
-    Specs are grouped by :func:`batch_key`; groups whose method is in
-    :data:`BATCHED_METHODS` and at least ``batch_min`` specs are integrated together
-    (:func:`pfctl.ode.dopri5_rows` on the vectorized reference), the others one at a time
-    by :func:`simulate` (the scalar kernel; faster below :data:`BATCH_MIN` specs).
-    ``compiled``: a DOPRI5 group the compiled engine covers
-    (:func:`pfctl.kernel_jit.uncovered`; numba installed) is integrated by it whatever
-    its size (the sweep; a process pays ~0.5 s once to load it). Returns the
-    trajectories in the order of ``specs``.
+    Specs are grouped by :func:`batch_key`. ``compiled`` (the sweep): a DOPRI5 group the
+    compiled engine covers (:func:`pfctl.kernel_jit.uncovered`) is integrated by it, any
+    size. Else groups whose method is in :data:`BATCHED_METHODS` and of at least
+    ``batch_min`` specs together (:func:`pfctl.ode.dopri5_rows` on the vectorized
+    reference), the others one at a time by :func:`simulate`. In the order of ``specs``.
     """
     out: list[Trajectory | None] = [None] * len(specs)
     groups: dict[str, list[int]] = {}
@@ -435,20 +435,13 @@ def simulate_many(specs: list[Spec], design, batch_min: int = 1,
         groups.setdefault(batch_key(s), []).append(i)
     for idx in groups.values():
         group = [specs[i] for i in idx]
-        loop = None
-        jit = False
-        if (compiled and pick_method(group[0]) == "DOPRI5"
-                and group[0].simulation.sample_time == 0):
-            from . import kernel_jit
-
-            loop = loop_rows(group, design)
-            jit = kernel_jit.uncovered(loop) is None
-        if not jit and (pick_method(group[0]) not in BATCHED_METHODS
-                        or len(idx) < batch_min or group[0].simulation.sample_time > 0):
+        method = pick_method(group[0])
+        loop = loop_rows(group, design) if group[0].simulation.sample_time == 0 else None
+        jit = compiled and method == "DOPRI5" and loop is not None and _jit_covers(loop)
+        if not jit and (method not in BATCHED_METHODS or len(idx) < batch_min or loop is None):
             for i in idx:
                 out[i] = simulate(specs[i], design)
             continue
-        loop = loop if loop is not None else loop_rows(group, design)
         loop, runs = _integrate_rows(loop, group, compiled=jit)
         with np.errstate(all="ignore"):
             datas = record(loop, [(r.t, r.X) for r in runs])
