@@ -211,13 +211,24 @@ def _compiled_figures(loop, spec, X0, tf, rate, t_naive, t_naive_k, nfev, X):
     t_load = time.perf_counter() - t_load
     t_c, r = _median_time(run)
     t_e, (Xe, _) = _median_time(lambda: ode_jit.euler(loop, X0, tf, rate))
+    packed = kernel_jit.pack(loop)
+    args, row = packed[:-1], packed[-1][0]
+
+    def compiled_rhs(t, X):  # the compiled rhs called from Python, one state per call
+        out = np.empty(X.size)
+        kernel_jit.rhs_into(*args, row, X, out)
+        return out
+
+    t_pc, _ = _median_time(lambda: naive_euler(compiled_rhs, X0, tf, rate))
     dX = float(np.max(np.abs(r.y[-1] - X[-1])))
     print(f"compiled pfctl's DOPRI5 loop and kernel compiled (numba, what sweeps use; "
           f"loading it took {t_load:.2f} s in this process): {1e3 * t_c:.2f} ms wall "
           f"({r.nfev} rhs evaluations; last state within {dX:.1e} of the scalar run)")
-    print(f"ratio   FAIR, compiled: naive Euler with pfctl's scalar kernel / compiled pfctl: "
-          f"{t_naive_k:.3f} s / {1e3 * t_c:.2f} ms = {t_naive_k / t_c:.0f}x; with the "
-          f"reference rhs: {t_naive / t_c:.0f}x")
+    print(f"ratio   naive Euler on pfctl's scalar kernel / compiled pfctl: {t_naive_k:.3f} s "
+          f"/ {1e3 * t_c:.2f} ms = {t_naive_k / t_c:.0f}x; on the reference rhs: "
+          f"{t_naive / t_c:.0f}x (not the same rhs on both sides)")
+    print(f"ratio   FAIR, compiled: the same compiled rhs on both sides, naive Euler's loop in "
+          f"Python: {t_pc:.3f} s / {1e3 * t_c:.2f} ms = {t_pc / t_c:.0f}x")
     print(f"ratio   naive Euler compiled too (its loop and the compiled kernel, log "
           f"preallocated) / compiled pfctl: {1e3 * t_e:.2f} ms / {1e3 * t_c:.2f} ms = "
           f"{t_e / t_c:.1f}x (the integration strategy alone, both compiled)")
