@@ -567,7 +567,7 @@ def _current_setup(runs, exported, compiled):
     loop = build_loop(spec, d)
     loop = loop.started(_full_states(loop, sim["eta"][:1], sim["nu"][:1], xc[:1]))
     assert loop.rows.k0[0] == xc[0, 1]  # the recorded heading branch
-    ctl = CController(compiled("current_circle").exe, nx=6)
+    ctl = CController(compiled("current_circle").exe, nx=12)
     rt = ExportedController.load(exported("current_circle", "json") / "pfctl_controller.json")
     return sim, attrs, xc, loop, ctl, rt
 
@@ -583,11 +583,11 @@ def _rate_error(got, ref, floor):
 
 
 def test_c_current_law_reproduces_sim(runs, exported, compiled, capsys):
-    """configs/current_circle.yaml: the exported law (PFCTL_NX 6) at every recorded sample
-    gives sim.h5's tau_cmd, and xc_dot = [s_dot, 0, q_hat_dot, V_hat_dot] of pfctl's closed
-    loop, to 1e-9 relative."""
+    """configs/current_circle.yaml: the exported law (PFCTL_NX 12) at every recorded sample
+    gives sim.h5's tau_cmd, and xc_dot = [s_dot, 0, q_hat_dot, V_hat_dot, nu_hat_dot,
+    b_hat_dot] of pfctl's closed loop, to 1e-9 relative."""
     sim, attrs, xc, loop, ctl, rt = _current_setup(runs, exported, compiled)
-    assert xc.shape[1] == 6
+    assert xc.shape[1] == 12
     tau, xcd, code = ctl.law(sim["eta"], sim["nu"], xc)
     ref = loop.rhs(_full_states(loop, sim["eta"], sim["nu"], xc))
     err_tau = tau_error(tau, sim["tau_cmd"], attrs["tau_max"])
@@ -595,11 +595,16 @@ def test_c_current_law_reproduces_sim(runs, exported, compiled, capsys):
     err_s = _rate_error(xcd[:, 0], ref[:, 6], Vd)
     assert np.all(xcd[:, 1] == 0.0)  # k0 is a constant
     err_q = _rate_error(xcd[:, 2:4], ref[:, loop.ix_obs][:, :2], Vd)
-    err_v = _rate_error(xcd[:, 4:], ref[:, loop.ix_obs][:, 2:], k2 * 1.0)
+    err_v = _rate_error(xcd[:, 4:6], ref[:, loop.ix_obs][:, 2:4], k2 * 1.0)
+    # the bias observer: nu_hat_dot ~ nu_dot, b_hat_dot = l2 e (floors: their scales)
+    bo = loop.current_law.bias
+    err_n = _rate_error(xcd[:, 6:9], ref[:, loop.ix_obs][:, 4:7], 1e-3)
+    err_f = _rate_error(xcd[:, 9:], ref[:, loop.ix_obs][:, 7:], bo.l2 * 1e-3)
     with capsys.disabled():
         print(f"\ncurrent_circle: tau {err_tau:.3e}, s_dot {err_s:.3e}, q_hat_dot "
-              f"{err_q:.3e}, V_hat_dot {err_v:.3e}")
-    assert max(err_tau, err_s, err_q, err_v) <= RTOL
+              f"{err_q:.3e}, V_hat_dot {err_v:.3e}, nu_hat_dot {err_n:.3e}, b_hat_dot "
+              f"{err_f:.3e}")
+    assert max(err_tau, err_s, err_q, err_v, err_n, err_f) <= RTOL
     tau_r, xcd_r, code_r = rt.law(sim["eta"], sim["nu"], xc)
     assert tau_error(tau_r, tau, attrs["tau_max"]) <= RTOL
     np.testing.assert_allclose(xcd_r, xcd, rtol=RTOL, atol=1e-12)
@@ -625,8 +630,11 @@ def test_c_current_law_off_trajectory(runs, exported, compiled):
     from pfctl.guidance import heading_branch
 
     k0 = heading_branch(eta[:, 2], s, loop.path)  # psi_f in [-pi, pi): as the wrapped loop
+    f0 = np.asarray(loop.current_law.bias.f0)  # bias estimates on every saturation branch
+    Minv = loop.vessel.Minv
     xc = np.column_stack([s, k0, q + rng.normal(0, 5, (n, 2)), mag * np.cos(ang),
-                          mag * np.sin(ang)])
+                          mag * np.sin(ang), nu + rng.normal(0, [0.05, 0.05, 1e-3], (n, 3)),
+                          (rng.uniform(-2, 2, (n, 3)) * f0) @ Minv.T])
     from pfctl.simulate import build_loop
 
     loop = build_loop(*workflows.load_run_design(runs("current_circle"))[:2])  # wrapped
@@ -642,6 +650,7 @@ def test_c_current_law_off_trajectory(runs, exported, compiled):
     np.testing.assert_allclose(xcd_c, xcd_r, rtol=RTOL, atol=1e-12)
     np.testing.assert_array_equal(code_c, code_r)
     assert np.mean(mag > 0.5) > 0.3  # the saturated branch is exercised
+    assert np.mean(np.abs(xc[:, 9:] @ loop.vessel.M.T) > f0) > 0.3  # and the bias's
 
 
 def test_c_current_step_is_the_exact_observer_solution(runs, exported, compiled):
@@ -670,12 +679,23 @@ def test_c_current_step_is_the_exact_observer_solution(runs, exported, compiled)
                 qt = eta[j, :2] - x[:2]
                 return np.concatenate([vel + x[2:] + k1 * qt, k2 * qt])
 
-            ode = solve_ivp(f, (0, dt), x0[j, 2:], method="DOP853", rtol=1e-12, atol=1e-12)
-            np.testing.assert_allclose(xn[j, 2:], ode.y[:, -1], rtol=1e-9, atol=1e-8)
+            ode = solve_ivp(f, (0, dt), x0[j, 2:6], method="DOP853", rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(xn[j, 2:6], ode.y[:, -1], rtol=1e-9, atol=1e-8)
+            # the bias observer with nu and tau held: nu_hat' = M^-1 (tau - D(u) nu) +
+            # b_hat + l1 (nu - nu_hat), b_hat' = l2 (nu - nu_hat)
+            ves, bo = loop.vessel, loop.current_law.bias
+            a = ves.Minv @ (tau[j] - ves.D(nu[j, 0]) @ nu[j])
+
+            def fb(t, x, j=j, a=a, bo=bo):
+                ev = nu[j] - x[:3]
+                return np.concatenate([a + x[3:] + bo.l1 * ev, bo.l2 * ev])
+
+            ode = solve_ivp(fb, (0, dt), x0[j, 6:], method="DOP853", rtol=1e-12, atol=1e-14)
+            np.testing.assert_allclose(xn[j, 6:], ode.y[:, -1], rtol=1e-9, atol=1e-11)
         assert np.all(xn[:, 1] == x0[:, 1])  # k0 is a constant
     init = ctl.init(sim["eta"][:1])
     assert abs(init[0, 0] - sim["s"][0]) <= 1e-9 * loop.path.length
     assert init[0, 1] == xc[0, 1]  # the recorded heading branch k0
     np.testing.assert_array_equal(init[0, 2:4], sim["eta"][0, :2])
-    np.testing.assert_array_equal(init[0, 4:], [0.0, 0.0])
+    np.testing.assert_array_equal(init[0, 4:], np.zeros(8))
     np.testing.assert_allclose(rt.init(sim["eta"][0])[1:], init[0, 1:], atol=0)
