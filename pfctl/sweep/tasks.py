@@ -17,8 +17,10 @@ from .study import CAPTURE_LEVEL, RESULT_COLUMNS, STEADY_WINDOW
 def simulate_many(specs: list[Spec], design) -> list:
     """The batched engine (the one place the sweep calls it).
 
-    A scenario's result depends on the batch it is integrated in, at round-off (measured
-    on sweep_mc: 2e-12..9e-12 relative in eta/nu after 200 s): the engine's 2-D products
+    The compiled engine (:mod:`pfctl.ode_jit`, numba installed) takes every group it covers,
+    whatever its size; a row's result does not depend on its batch there. On the reference
+    engines a scenario's result depends on the batch it is integrated in, at round-off
+    (measured on sweep_mc: 2e-12..9e-12 relative in eta/nu after 200 s): the engine's 2-D products
     ``(n, 3) @ (3, m)`` go to BLAS gemm for two or more active rows and to gemv for one,
     and the two kernels accumulate differently (1 ulp), which the integration amplifies.
     Hence the runner fixes the chunks by the study (:func:`pfctl.sweep.plan_chunks`) and
@@ -31,13 +33,15 @@ def simulate_many(specs: list[Spec], design) -> list:
     """
     from ..simulate import BATCH_MIN, simulate_many
 
-    return simulate_many(specs, design, batch_min=BATCH_MIN)
+    return simulate_many(specs, design, batch_min=BATCH_MIN, compiled=True)
 
 
 def warm_up() -> None:
     """Import the modules a task needs, once per worker process (pool initializer)."""
-    from .. import simulate, verify  # noqa: F401
+    from .. import ode_jit, simulate, verify  # noqa: F401
     from ..design import synthesis  # noqa: F401
+
+    ode_jit.warm()  # numba's on-disk cache: ~0.5 s once per worker
 
 
 def design_task(spec: Spec):
@@ -104,7 +108,7 @@ def scenario_metrics(spec: Spec, design, traj, design_checks) -> dict:
     """
     from ..verify import overall, verify_run
 
-    checks = verify_run(_coarse(spec), design, traj.data, traj.attrs)
+    checks = verify_run(_coarse(spec), design, traj.data, traj.attrs, run_only=True)
     names = {c.name for c in design_checks}
     checks = list(design_checks) + [c for c in checks if c.name not in names]
     by = {c.name: c for c in checks}
