@@ -190,15 +190,13 @@ def _grid_bound(m, claw, c: float, kappa: float, n: int, vdot_max: float, n_c: i
         ys = side * half
         S, Y, E = np.meshgrid(xs, ys, xs, indexing="ij")
         sh = S.shape
-        A0 = np.zeros(sh + (n_c, n_c, nt))
-        bt = np.zeros_like(A0)
-        for i, cs in enumerate(cg):
-            for j, cy in enumerate(cg):
-                a, b = thrust_bound_at(m, claw, r * S.ravel(), r * Y.ravel() + side * Y1_SIDE,
-                                       np.sqrt(law.gamma) * r * E.ravel(), kappa, cs, cy,
-                                       vdot_max)
-                A0[:, :, :, i, j] = (a / m.f_max).reshape(sh + (nt,))
-                bt[:, :, :, i, j] = (b / m.f_max).reshape(sh + (nt,))
+        full = sh + (n_c, n_c)  # every node and estimate in one vectorized pass
+        pts = [np.broadcast_to(v, full).ravel() for v in (
+            (r * S)[..., None, None], (r * Y + side * Y1_SIDE)[..., None, None],
+            (np.sqrt(law.gamma) * r * E)[..., None, None], cg[:, None], cg[None, :])]
+        a, b = thrust_bound_at(m, claw, *pts[:3], kappa, *pts[3:], vdot_max)
+        A0 = (a / m.f_max).reshape(full + (nt,))
+        bt = (b / m.f_max).reshape(full + (nt,))
         Acell, bcell = _cell_bound(A0), _cell_bound(bt)
         lo = [np.where(v[:-1] * v[1:] <= 0, 0.0, np.minimum(v[:-1]**2, v[1:]**2))
               for v in (xs, ys)]

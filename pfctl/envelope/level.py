@@ -260,19 +260,20 @@ def _cell_bound(F):
     """
     nd = F.ndim - 1
 
+    def sl(ax, a, b):  # a basic slice along ax: a view, no copy
+        return (slice(None),) * ax + (slice(a, b),)
+
     def cellmax(G, axes=None):
         for ax in range(nd) if axes is None else axes:
-            G = np.maximum(np.take(G, range(G.shape[ax] - 1), axis=ax),
-                           np.take(G, range(1, G.shape[ax]), axis=ax))
+            G = np.maximum(G[sl(ax, None, -1)], G[sl(ax, 1, None)])
         return G
 
-    def dilate(G):
+    def dilate(G):  # max over the 3-block, edge-clamped (max is exact: order-free)
         for ax in range(nd):
-            P = np.pad(G, [(1, 1) if a == ax else (0, 0) for a in range(G.ndim)],
-                       mode="edge")
-            G = np.maximum(np.maximum(np.take(P, range(0, G.shape[ax]), axis=ax),
-                                      np.take(P, range(1, G.shape[ax] + 1), axis=ax)),
-                           np.take(P, range(2, G.shape[ax] + 2), axis=ax))
+            H = G.copy()
+            np.maximum(H[sl(ax, 1, None)], G[sl(ax, None, -1)], out=H[sl(ax, 1, None)])
+            np.maximum(H[sl(ax, None, -1)], G[sl(ax, 1, None)], out=H[sl(ax, None, -1)])
+            G = H
         return G
 
     margin = 0.0
