@@ -262,6 +262,48 @@ def bias_force_bound(claw, ctrl, c: float) -> np.ndarray:
     return np.minimum(np.linalg.norm(ctrl.vessel.M, axis=1) * g, bo.f1)
 
 
+def _coarse_slope(memo: dict, nn: int) -> float:
+    """``d log bound / d log c`` of the coarse grid's evaluations (``memo``: ``(c, n) ->``
+    per-curvature bounds) across its crossing of the limit: the secant between the largest
+    certified level and the smallest one above it (0.25 if there is no such pair)."""
+    pts = sorted((c, max(b.max() for b, _ in v)) for (c, n), v in memo.items() if n == nn)
+    below = [p for p in pts if p[1] < 1 - SAT_RTOL]
+    above = [p for p in pts if p[1] >= 1 - SAT_RTOL]
+    if not below or not above:
+        return 0.25
+    (c0, b0), (c1, b1) = below[-1], above[0]
+    s = np.log(b1 / b0) / np.log(c1 / c0)
+    return float(s) if np.isfinite(s) and s > 0.02 else 0.25
+
+
+def _predicted_level(bound, c0, slope, hi, limit, rtol=5e-3, btol=1e-3, steps=4):
+    """Largest ``c`` in ``(0, hi]`` with ``bound(c) < limit`` (``bound`` increasing), as
+    :func:`pfctl.envelope.level._largest_below` decides it (bracket within ``rtol`` or a
+    certified bound within ``btol`` of ``limit``), from a first guess ``c0``: Newton steps on
+    ``log bound`` against ``log c`` with the coarse grid's slope, aimed at ``btol / 2`` below
+    the limit, until a certified end is within ``btol`` (usually one step) or the limit is
+    bracketed (then Illinois on the bracket). Every returned level is one ``bound`` certified.
+    """
+    la, lh, tgt = np.log(limit), np.log(hi), np.log(limit) - 0.5 * btol
+    a = b = None                                   # (log c, log bound): certified, not
+    x = min(np.log(c0), lh)
+    for _ in range(steps):
+        hx = float(np.log(bound(float(np.exp(x)))))
+        if hx < la:
+            a = (x, hx) if a is None or x > a[0] else a
+            if hx >= la - btol or x >= lh:
+                return float(np.exp(x))
+        else:
+            b = (x, hx) if b is None or x < b[0] else b
+        if a is not None and b is not None:
+            return _largest_below(bound, float(np.exp(a[0])), float(np.exp(b[0])), limit,
+                                  rtol, btol)
+        x = min(x + float(np.clip((tgt - hx) / slope, -np.log(2), np.log(2))), lh)
+    if a is not None:
+        return float(np.exp(a[0]))
+    return _bisect(lambda cc: bound(cc) < limit, float(np.exp(b[0])), rtol=rtol)
+
+
 def compute(design, spec, vessel, path, law, allocator=None, n: int = 21,
             limits: dict | None = None, tau_extra=None) -> CurrentEnvelope:
     """The envelope of the current law (see the module docstring); ``limits``: stored
@@ -294,10 +336,8 @@ def compute(design, spec, vessel, path, law, allocator=None, n: int = 21,
         hi = min(lim.values())
         coarse = max(7, (n - 1) // 2 + 1)
         lo = _bisect(lambda cc: bound(cc, coarse) < 1 - SAT_RTOL, hi, rtol=2e-2)
-        top = min(hi, 2 * lo)
-        while 0 < lo < top < hi and bound(top) < 1 - SAT_RTOL:  # coarse grid too pessimistic
-            lo, top = top, min(hi, 2 * top)
-        lim["thrust"] = (_largest_below(bound, lo, top, 1 - SAT_RTOL) if 0 < lo < hi else lo)
+        lim["thrust"] = (_predicted_level(bound, min(hi, 2 * lo), _coarse_slope(memo, coarse),
+                                          hi, 1 - SAT_RTOL) if 0 < lo < hi else lo)
     else:
         lim = dict({k: float(v) for k, v in limits.items()}, **lim)
     binding = min(lim, key=lim.get)
