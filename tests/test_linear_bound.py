@@ -118,3 +118,47 @@ def test_dropping_the_measured_input_breaks_the_bound(tmp_path):
     zero = tail_bound(loop, spec, traj.data, np.zeros((len(t), 3)), tail, ves,
                       design.p_range)
     assert zero["y1_tail_bound"] < observed
+
+
+def _jacobian_one_row_at_a_time(loop, s0):
+    """The reference: error_jacobian as it was, one loop evaluation per probe."""
+    kin = loop.controller.kin
+    beta = float(np.arctan2(kin.v_d, kin.u_d))
+    kappa = float(loop.path.curvature(s0))
+    xi0 = np.array([0.0, 0.0, -beta, kin.u_d, kin.v_d, kappa * np.hypot(kin.u_d, kin.v_d)])
+    flow = error_flow(loop, s0)
+
+    def f(xi, w):
+        return flow(xi[None], w[None])[0]
+
+    h = np.array([1e-2, 1e-2, 1e-5, 1e-4, 1e-4, 1e-6])
+    w0 = np.zeros(5)
+    A = np.column_stack([(f(xi0 + hk * e, w0) - f(xi0 - hk * e, w0)) / (2 * hk)
+                         for hk, e in zip(h, np.eye(6))])
+    B = np.column_stack([(f(xi0, 1e-4 * e) - f(xi0, -1e-4 * e)) / 2e-4 for e in np.eye(5)])
+    return A, B, xi0
+
+
+@pytest.mark.parametrize("s0", [0.0, 13.7, 250.3, 1234.56789])
+def test_jacobian_in_one_batch_is_the_one_row_jacobian_bitwise(circle_design, s0):
+    """error_jacobian evaluates its 22 probes as rows of one batch: the same numbers as one
+    evaluation per probe (every row is computed on its own: no allocation, no BLAS product
+    across rows), to the last bit."""
+    from pfctl.io.hdf5 import read_design
+    from pfctl.io.yamlspec import load_spec
+    from pfctl.verify.linear_bound import nominal_loop
+
+    from conftest import CIRCLE
+
+    design, _ = read_design(circle_design / "design.h5")
+    spec, _ = load_spec(CIRCLE)
+    loop = nominal_loop(spec, design)  # the loop linear_ultimate_bound linearizes
+    A, B, xi0 = error_jacobian(loop, s0)
+    A_ref, B_ref, xi0_ref = _jacobian_one_row_at_a_time(loop, s0)
+    assert np.array_equal(A, A_ref) and np.array_equal(B, B_ref)
+    assert np.array_equal(xi0, xi0_ref)
+    # and it is a Jacobian: a one-sided difference of the flow agrees to first order
+    e = np.eye(6)[1] * 1e-3
+    fd = (error_flow(loop, s0)(xi0 + e, np.zeros((1, 5)))[0]
+          - error_flow(loop, s0)(xi0, np.zeros((1, 5)))[0]) / 1e-3
+    assert np.allclose(A[:, 1], fd, rtol=1e-2, atol=1e-6)

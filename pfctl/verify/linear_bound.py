@@ -58,16 +58,15 @@ def error_jacobian(loop, s0: float, h=None):
     kappa = float(path.curvature(s0))
     xi0 = np.array([0.0, 0.0, -beta, kin.u_d, kin.v_d, kappa * np.hypot(kin.u_d, kin.v_d)])
 
-    flow = error_flow(loop, s0)
-
-    def f(xi, w):
-        return flow(xi[None], w[None])[0]
-
-    h = np.array([1e-2, 1e-2, 1e-5, 1e-4, 1e-4, 1e-6]) if h is None else h
-    w0 = np.zeros(5)
-    A = np.column_stack([(f(xi0 + hk * e, w0) - f(xi0 - hk * e, w0)) / (2 * hk)
-                         for hk, e in zip(h, np.eye(6))])
-    B = np.column_stack([(f(xi0, 1e-4 * e) - f(xi0, -1e-4 * e)) / 2e-4 for e in np.eye(5)])
+    h = np.array([1e-2, 1e-2, 1e-5, 1e-4, 1e-4, 1e-6]) if h is None else np.asarray(h, float)
+    # All 22 probes in one evaluation of the vectorized loop (rows are independent: the
+    # same numbers as 22 one-row calls, bitwise; tests/test_linear_bound.py checks it).
+    I6, I5 = np.eye(6), np.eye(5)
+    xs = np.concatenate([xi0 + h[:, None] * I6, xi0 - h[:, None] * I6, np.tile(xi0, (10, 1))])
+    ws = np.concatenate([np.zeros((12, 5)), 1e-4 * I5, -1e-4 * I5])
+    F = error_flow(loop, s0)(xs, ws)
+    A = np.column_stack([(F[k] - F[6 + k]) / (2 * h[k]) for k in range(6)])
+    B = np.column_stack([(F[12 + k] - F[17 + k]) / 2e-4 for k in range(5)])
     return A, B, xi0
 
 
@@ -108,6 +107,24 @@ TAIL_FRACTION = 0.25
 with (the disturbance measured there)."""
 
 
+def nominal_loop(spec, design):
+    """The nominal closed loop the bounds linearize: the design's law on the nominal
+    vessel, ideal actuators (no allocation, no limits)."""
+    from ..closedloop import ClosedLoop
+    from ..control import Controller
+    from ..guidance import KinematicLaw
+    from ..paths import from_spec as path_from_spec
+    from ..vessel import from_spec as vessel_from_spec
+
+    ves = vessel_from_spec(spec.vessel)
+    p_min, p_max = design.p_range
+    ctrl = Controller(law=spec.simulation.law, kin=KinematicLaw.from_spec(spec.guidance),
+                      vessel=ves, W_ends=design.W_ends(), P=design.P, Kz=design.Kz_law,
+                      mu=float(design.attrs["mu"]), p_min=p_min, p_max=p_max)
+    return ClosedLoop(controller=ctrl, path=path_from_spec(spec.path), vessel=ves,
+                      truth=None, allocator=None, limit=False)
+
+
 def linear_ultimate_bound(spec, design, sim: dict, d: np.ndarray, ok: np.ndarray) -> dict:
     """First-order (linearized) ultimate bound on ``|y1|`` (docs/theory.md sec. 6.5a).
 
@@ -119,20 +136,8 @@ def linear_ultimate_bound(spec, design, sim: dict, d: np.ndarray, ok: np.ndarray
     ``d``. Returns the bound [m], the gains and the tail maxima, and the a posteriori
     tail bound of :func:`tail_bound` (``y1_tail_bound``) with the observed ``tail_abs_y1``.
     """
-    from ..closedloop import ClosedLoop
-    from ..control import Controller
-    from ..guidance import KinematicLaw
-    from ..paths import from_spec as path_from_spec
-    from ..vessel import from_spec as vessel_from_spec
-
-    ves = vessel_from_spec(spec.vessel)
-    path = path_from_spec(spec.path)
-    p_min, p_max = design.p_range
-    ctrl = Controller(law=spec.simulation.law, kin=KinematicLaw.from_spec(spec.guidance),
-                      vessel=ves, W_ends=design.W_ends(), P=design.P, Kz=design.Kz_law,
-                      mu=float(design.attrs["mu"]), p_min=p_min, p_max=p_max)
-    loop = ClosedLoop(controller=ctrl, path=path, vessel=ves, truth=None, allocator=None,
-                      limit=False)
+    loop = nominal_loop(spec, design)
+    ves, path = loop.vessel, loop.path
     t = np.asarray(sim["t"], float)
     tail = ok & (t >= t[-1] - TAIL_FRACTION * (t[-1] - t[0]))
     if not tail.any():
