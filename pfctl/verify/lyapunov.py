@@ -53,43 +53,40 @@ def _rays(n: int):
     return out
 
 
-def residual_level(b1, lam, a1, a0, c1, cx, cz, n=20001) -> float:
+def residual_level(b1, lam, a1, a0, c1, cx, cz, n=20001, stages: int = 7,
+                   points: int = 33) -> float:
     """Largest ``V1 = cx X^2 + cz Z^2`` where ``-b1 X^2 - lam Z^2 + a1 X Z + a0 Z + c1 X >= 0``
     (``X, Z >= 0``); inf when the quadratic part is not negative definite.
 
     Rays are cast in the rescaled plane ``(sqrt(b1) X, sqrt(lam) Z)``, where the quadratic
-    part is round, then the best ray is refined by golden section, so that a peak between
-    rays (``b1 << lam``) is not missed.
+    part is round; the bracket of the best ray (its two neighbours) is then refined by
+    ``stages`` vectorized grids of ``points`` angles, each around the best angle of the
+    previous one (a factor ``(points - 1) / 2 = 16`` per stage: ``1.6e-4 / 16^7 = 6e-13``
+    rad after 7), so that a peak between rays (``b1 << lam``) is not missed. The same level
+    as the golden section it replaced, to round-off (tests/test_verify.py).
     """
     if b1 <= 0 or lam <= 0 or a1 >= 2 * np.sqrt(b1 * lam):
         return float("inf")
     b1, lam, a1, a0, c1, cx, cz = map(float, (b1, lam, a1, a0, c1, cx, cz))
     sb, sl = math.sqrt(b1), math.sqrt(lam)
+    k_cs, k_s, k_c, k_x, k_z = a1 / (sb * sl), a0 / sl, c1 / sb, cx / b1, cz / lam
 
-    def levels():  # on every ray (their cos and sin computed once per n)
-        c, s, _ = _rays(n)
-        q = 1.0 - a1 * c * s / (sb * sl)
-        rho = np.maximum(a0 * s / sl + c1 * c / sb, 0.0) / q
-        return rho**2 * (cx * c**2 / b1 + cz * s**2 / lam)
+    def levels(c, s):  # the level on the rays of cos c, sin s
+        rho = np.maximum(k_s * s + k_c * c, 0.0) / (1.0 - k_cs * c * s)
+        return rho * rho * (k_x * c * c + k_z * s * s)
 
-    def level(th):  # the same on one angle, in Python floats (the golden section)
-        c, s = math.cos(th), math.sin(th)
-        q = 1.0 - a1 * c * s / (sb * sl)
-        rho = max(a0 * s / sl + c1 * c / sb, 0.0) / q
-        return rho**2 * (cx * c**2 / b1 + cz * s**2 / lam)
-
-    th = _rays(n)[2]
-    vals = levels()
+    c, s, th = _rays(n)
+    vals = levels(c, s)
     j = int(np.argmax(vals))
+    best = float(vals[j])
     lo, hi = float(th[max(j - 1, 0)]), float(th[min(j + 1, n - 1)])
-    for _ in range(80):
-        a = hi - 0.618033988749895 * (hi - lo)
-        b = lo + 0.618033988749895 * (hi - lo)
-        if level(a) > level(b):
-            hi = b
-        else:
-            lo = a
-    return float(max(vals[j], level(0.5 * (lo + hi))))
+    for _ in range(stages):
+        g = np.linspace(lo, hi, points)
+        v = levels(np.cos(g), np.sin(g))
+        k = int(np.argmax(v))
+        best = max(best, float(v[k]))
+        lo, hi = float(g[max(k - 1, 0)]), float(g[min(k + 1, points - 1)])
+    return best
 
 
 def mismatch_samples(spec, sim: dict, P: np.ndarray, p_range, d=None) -> np.ndarray:
