@@ -143,7 +143,9 @@ def histograms(rows, keys: list[str], title: str, target: Path) -> Path:
     if any(labels):
         axs[0, 0].legend(fontsize=8)
     fig.suptitle(f"{title}: {len(rows)} scenarios")
-    fig.tight_layout()
+    # fixed margins, not tight_layout (which draws the figure once more: half the cost)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.93, wspace=0.22,
+                        hspace=0.28)
     return _save(fig, target)
 
 
@@ -162,7 +164,7 @@ def ecdf(rows, keys: list[str], title: str, target: Path) -> Path:
         if any(labels):
             ax.legend(fontsize=8)
     fig.suptitle(f"{title}: empirical CDF of the cross-track error")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.12, top=0.89, wspace=0.2)
     return _save(fig, target)
 
 
