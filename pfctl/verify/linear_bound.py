@@ -12,6 +12,8 @@ error: a sound bound on the tail's largest ``|y1|``, a posteriori.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 
@@ -70,16 +72,18 @@ def error_jacobian(loop, s0: float, h=None):
     return A, B, xi0
 
 
-def peak_gains(A, B, groups, row: int = 1) -> np.ndarray:
-    """``int_0^inf |e_row^T exp(A t) B_g| dt`` per group ``g`` of input columns (2-norm
-    within a group): the peak-to-peak (L1) gain of a stable linear system,
-    ``sup |y| <= sum_g gain_g sup |w_g|``, tight for a constant input whenever the impulse
-    response keeps its sign; inf if ``A`` is not Hurwitz."""
+@functools.lru_cache(maxsize=8)
+def _powers(A_bytes: bytes, n_x: int, row: int):
+    """What :func:`peak_gains` needs of ``A`` alone, whatever ``B``: the step ``dt``,
+    ``E = expm(A dt)``, the rows ``e_row^T E^(m b)`` and the block length ``m``; None if
+    ``A`` is not Hurwitz. Cached on ``A``'s bytes: the first-order bound and the tail
+    bound of one run ask for the same ``A`` (the same numbers as computing them twice)."""
     from scipy.linalg import expm
 
+    A = np.frombuffer(A_bytes, float).reshape(n_x, n_x)
     ev = np.linalg.eigvals(A)
     if ev.real.max() >= 0:
-        return np.full(B.shape[1], np.inf)
+        return None
     T = 30.0 / -ev.real.max()
     n = 8000  # a multiple of the block length below
     dt = T / n
@@ -87,15 +91,30 @@ def peak_gains(A, B, groups, row: int = 1) -> np.ndarray:
     # vals[i] = e_row^T E^i B, in blocks of m: (e_row^T E^(m b)) (E^k B), so that the
     # sequential products are m + n/m small ones instead of n.
     m = 80
+    Em = np.linalg.matrix_power(E, m)
+    rows = np.empty((n // m + 1, n_x))
+    rows[0] = np.eye(n_x)[row]
+    for b in range(1, len(rows)):
+        rows[b] = rows[b - 1] @ Em
+    for a in (E, rows):
+        a.flags.writeable = False
+    return dt, E, rows, m
+
+
+def peak_gains(A, B, groups, row: int = 1) -> np.ndarray:
+    """``int_0^inf |e_row^T exp(A t) B_g| dt`` per group ``g`` of input columns (2-norm
+    within a group): the peak-to-peak (L1) gain of a stable linear system,
+    ``sup |y| <= sum_g gain_g sup |w_g|``, tight for a constant input whenever the impulse
+    response keeps its sign; inf if ``A`` is not Hurwitz."""
+    A = np.asarray(A, float)
+    pw = _powers(A.tobytes(), A.shape[0], row)
+    if pw is None:
+        return np.full(B.shape[1], np.inf)
+    dt, E, rows, m = pw
     EkB = np.empty((m,) + B.shape)
     EkB[0] = B
     for k in range(1, m):
         EkB[k] = E @ EkB[k - 1]
-    Em = np.linalg.matrix_power(E, m)
-    rows = np.empty((n // m + 1, A.shape[0]))
-    rows[0] = np.eye(A.shape[0])[row]
-    for b in range(1, len(rows)):
-        rows[b] = rows[b - 1] @ Em
     vals = np.einsum("bi,kij->bkj", rows[:-1], EkB).reshape(-1, B.shape[1])
     vals = np.vstack([vals, rows[-1] @ B])
     a = np.column_stack([np.linalg.norm(vals[:, g], axis=1) for g in groups])

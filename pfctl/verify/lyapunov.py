@@ -45,12 +45,21 @@ from .linear_bound import (  # noqa: F401 (re-exported: the first-order bound mo
 
 @functools.lru_cache(maxsize=4)
 def _rays(n: int):
-    """``cos, sin`` of ``n`` ray angles evenly spaced on ``[0, pi/2]``, and the angles."""
+    """``cos, sin`` of ``n`` ray angles evenly spaced on ``[0, pi/2]``, the angles, and
+    the products ``cos sin, cos^2, sin^2``."""
     th = np.linspace(0.0, np.pi / 2, n)
-    out = (np.cos(th), np.sin(th), th)
+    c, s = np.cos(th), np.sin(th)
+    out = (c, s, th, c * s, c * c, s * s)
     for a in out:
         a.flags.writeable = False
     return out
+
+
+@functools.lru_cache(maxsize=4)
+def _unit(points: int) -> np.ndarray:
+    u = np.linspace(0.0, 1.0, points)
+    u.flags.writeable = False
+    return u
 
 
 def residual_level(b1, lam, a1, a0, c1, cx, cz, n=20001, stages: int = 7,
@@ -71,18 +80,20 @@ def residual_level(b1, lam, a1, a0, c1, cx, cz, n=20001, stages: int = 7,
     sb, sl = math.sqrt(b1), math.sqrt(lam)
     k_cs, k_s, k_c, k_x, k_z = a1 / (sb * sl), a0 / sl, c1 / sb, cx / b1, cz / lam
 
-    def levels(c, s):  # the level on the rays of cos c, sin s
-        rho = np.maximum(k_s * s + k_c * c, 0.0) / (1.0 - k_cs * c * s)
-        return rho * rho * (k_x * c * c + k_z * s * s)
+    def levels(c, s, cs, c2, s2):  # the level on the rays of cos c, sin s
+        rho = np.maximum(k_s * s + k_c * c, 0.0) / (1.0 - k_cs * cs)
+        return rho * rho * (k_x * c2 + k_z * s2)
 
-    c, s, th = _rays(n)
-    vals = levels(c, s)
+    c, s, th, cs, c2, s2 = _rays(n)
+    vals = levels(c, s, cs, c2, s2)
     j = int(np.argmax(vals))
     best = float(vals[j])
     lo, hi = float(th[max(j - 1, 0)]), float(th[min(j + 1, n - 1)])
+    u = _unit(points)
     for _ in range(stages):
-        g = np.linspace(lo, hi, points)
-        v = levels(np.cos(g), np.sin(g))
+        g = lo + (hi - lo) * u
+        cg, sg = np.cos(g), np.sin(g)
+        v = levels(cg, sg, cg * sg, cg * cg, sg * sg)
         k = int(np.argmax(v))
         best = max(best, float(v[k]))
         lo, hi = float(g[max(k - 1, 0)]), float(g[min(k + 1, points - 1)])
