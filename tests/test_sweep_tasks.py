@@ -42,3 +42,24 @@ def test_row_checks_equal_a_full_verify_run():
         assert row["v1_check"] == {c.name: c for c in full}["V1 along trajectory"].status
 
 
+
+
+@pytest.mark.slow
+def test_design_task_stores_the_envelope_search_with_the_same_envelope():
+    """design_task's design carries the envelope's level limits, as `pfctl design` writes
+    them (so a worker does not search the level again), and the envelope found from them
+    is the one the search gives without them."""
+    from pfctl import envelope
+    from pfctl.design.synthesis import synthesize
+
+    st = sweep.load_study(ROOT / "configs" / "sweep_mc.yaml")
+    spec = sweep.expand(st)[0].spec
+    d, failure = tasks.design_task(spec)
+    assert failure is None
+    assert d.attrs["envelope_grid"] == spec.verify.envelope_grid
+    assert envelope.stored_limits(d, spec.verify.envelope_grid) is not None
+    bare = synthesize(spec)
+    assert "envelope_limits" not in bare.attrs
+    searched = envelope.envelope_of(bare, spec, use_stored=False)
+    stored = envelope.envelope_of(d, spec)
+    assert stored.to_dict() == searched.to_dict()

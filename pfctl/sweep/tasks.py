@@ -45,11 +45,22 @@ def warm_up() -> None:
 
 
 def design_task(spec: Spec):
-    """Synthesize one design: ``(Design, None)`` or ``(None, (status, reason))``."""
+    """Synthesize one design: ``(Design, None)`` or ``(None, (status, reason))``.
+
+    As ``pfctl design`` does, the design carries the envelope's level limits
+    (:func:`pfctl.envelope.design_attrs`, with ``verify.envelope`` on): the level search
+    runs once here instead of once in every worker process that verifies a run of it
+    (``envelope_of`` memoizes per process only); verify evaluates the bound at the stored
+    level, the same level."""
+    from dataclasses import replace
+
+    from .. import envelope
     from ..design.synthesis import synthesize
 
     try:
-        return synthesize(spec), None
+        d = synthesize(spec)
+        extra = envelope.design_attrs(d, spec)
+        return (replace(d, attrs={**d.attrs, **extra}) if extra else d), None
     except InfeasibleError as exc:
         return None, ("infeasible", str(exc))
     except Exception as exc:  # a failed design is a row, not a crash of the study
