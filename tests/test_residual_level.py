@@ -85,3 +85,27 @@ def test_against_a_dense_brute_force(args):
 def test_not_negative_definite_is_inf():
     assert residual_level(1.0, 1.0, 2.0, 1.0, 1.0, 0.5, 1.0) == float("inf")
     assert residual_level(0.0, 1.0, 0.0, 1.0, 1.0, 0.5, 1.0) == float("inf")
+
+
+def _hard_cases(n, seed, closest=-9):
+    """Near the edge of negative definiteness (a1 -> 2 sqrt(b1 lam), to a relative
+    ``10**closest``): a narrow, high peak."""
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        b1, lam = 10.0 ** rng.uniform(-6, 2, 2)
+        a1 = (1 - 10.0 ** rng.uniform(closest, -1)) * 2 * math.sqrt(b1 * lam)
+        a0, c1 = 10.0 ** rng.uniform(-4, 2, 2)
+        yield b1, lam, a1, a0, c1, 0.5, 10.0 ** rng.uniform(-3, 3)
+
+
+@pytest.mark.parametrize("args", list(_cases(400, 11)) + list(_hard_cases(200, 3)))
+def test_the_coarse_scan_finds_the_best_ray_of_the_full_scan(args):
+    """The coarse-then-window scan gives bitwise the level of a scan of every ray."""
+    assert residual_level(*args) == residual_level(*args, coarse=1)
+
+
+@pytest.mark.parametrize("args", list(_hard_cases(200, 3, closest=-6)))
+def test_narrow_peaks_equal_the_reference(args):
+    """Closer to the edge than 1e-6 the level itself is ill-conditioned (1 - a1 cs/(...)
+    cancels: round-off / margin, 2e-8 relative at a margin of 1e-9), in both versions."""
+    assert residual_level(*args) == pytest.approx(_reference(*args), rel=1e-9, abs=0.0)

@@ -56,6 +56,16 @@ def _rays(n: int):
 
 
 @functools.lru_cache(maxsize=4)
+def _rays_every(n: int, step: int):
+    """Every ``step``-th ray of :func:`_rays` (contiguous copies): ``c, s, cs, c2, s2``."""
+    c, s, _, cs, c2, s2 = _rays(n)
+    out = tuple(np.ascontiguousarray(a[::step]) for a in (c, s, cs, c2, s2))
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
+@functools.lru_cache(maxsize=4)
 def _unit(points: int) -> np.ndarray:
     u = np.linspace(0.0, 1.0, points)
     u.flags.writeable = False
@@ -63,7 +73,7 @@ def _unit(points: int) -> np.ndarray:
 
 
 def residual_level(b1, lam, a1, a0, c1, cx, cz, n=20001, stages: int = 7,
-                   points: int = 33) -> float:
+                   points: int = 33, coarse: int = 10) -> float:
     """Largest ``V1 = cx X^2 + cz Z^2`` where ``-b1 X^2 - lam Z^2 + a1 X Z + a0 Z + c1 X >= 0``
     (``X, Z >= 0``); inf when the quadratic part is not negative definite.
 
@@ -72,7 +82,12 @@ def residual_level(b1, lam, a1, a0, c1, cx, cz, n=20001, stages: int = 7,
     ``stages`` vectorized grids of ``points`` angles, each around the best angle of the
     previous one (a factor ``(points - 1) / 2 = 16`` per stage: ``1.6e-4 / 16^7 = 6e-13``
     rad after 7), so that a peak between rays (``b1 << lam``) is not missed. The same level
-    as the golden section it replaced, to round-off (tests/test_verify.py).
+    as the golden section it replaced, to round-off (tests/test_residual_level.py).
+
+    The best of the ``n`` rays is found on every ``coarse``-th ray first, then among the
+    ``2 coarse + 1`` rays around that one: the same ray as a scan of all ``n`` unless two
+    separate peaks are within the coarse grid's error of each other (not met on the
+    tested cases; ``coarse=1`` scans every ray).
     """
     if b1 <= 0 or lam <= 0 or a1 >= 2 * np.sqrt(b1 * lam):
         return float("inf")
@@ -85,9 +100,16 @@ def residual_level(b1, lam, a1, a0, c1, cx, cz, n=20001, stages: int = 7,
         return rho * rho * (k_x * c2 + k_z * s2)
 
     c, s, th, cs, c2, s2 = _rays(n)
-    vals = levels(c, s, cs, c2, s2)
-    j = int(np.argmax(vals))
-    best = float(vals[j])
+    if coarse > 1 and (n - 1) % coarse == 0:
+        jc = coarse * int(np.argmax(levels(*_rays_every(n, coarse))))
+        i0, i1 = max(jc - coarse, 0), min(jc + coarse, n - 1) + 1
+        win = levels(c[i0:i1], s[i0:i1], cs[i0:i1], c2[i0:i1], s2[i0:i1])
+        j = i0 + int(np.argmax(win))
+        best = float(win[j - i0])
+    else:
+        vals = levels(c, s, cs, c2, s2)
+        j = int(np.argmax(vals))
+        best = float(vals[j])
     lo, hi = float(th[max(j - 1, 0)]), float(th[min(j + 1, n - 1)])
     u = _unit(points)
     for _ in range(stages):
