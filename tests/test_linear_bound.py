@@ -162,3 +162,23 @@ def test_jacobian_in_one_batch_is_the_one_row_jacobian_bitwise(circle_design, s0
     fd = (error_flow(loop, s0)(xi0 + e, np.zeros((1, 5)))[0]
           - error_flow(loop, s0)(xi0, np.zeros((1, 5)))[0]) / 1e-3
     assert np.allclose(A[:, 1], fd, rtol=1e-2, atol=1e-6)
+
+
+def test_peak_gains_of_a_mimo_system_against_direct_quadrature():
+    """Per-group L1 gains of a 3-state system with 3 inputs (groups [0], [1, 2]) against
+    the trapezoid rule on exp(A t) evaluated at every time on its own, and the cached
+    A-only part reused for another B gives that B's gains."""
+    from scipy.linalg import expm
+
+    from pfctl.verify.linear_bound import peak_gains
+
+    A = np.array([[-0.3, 1.0, 0.0], [-0.5, -0.4, 0.2], [0.0, 0.1, -1.0]])
+    B1 = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.5], [0.0, 0.3, 1.0]])
+    B2 = np.eye(3)
+    ts = np.linspace(0.0, 30.0 / 0.3, 40001)  # a longer horizon than peak_gains' own
+    for B, groups in ((B1, [[0], [1, 2]]), (B2, [[0], [1], [2]]), (B1, [[0], [1, 2]])):
+        g = peak_gains(A, B, groups, row=1)
+        h = np.array([expm(A * t)[1] @ B for t in ts])
+        a = np.column_stack([np.linalg.norm(h[:, gr], axis=1) for gr in groups])
+        ref = np.trapezoid(a, ts, axis=0)
+        assert g == pytest.approx(ref, rel=2e-4)
