@@ -26,6 +26,8 @@ import numpy as np
 
 from ..control import Controller
 from ..guidance import KinematicLaw
+from .extra import extra_force
+from .interval import certify
 from .starts import start_box
 
 SAT_RTOL = 1e-6
@@ -52,13 +54,18 @@ class Envelope:
     """The largest level each condition allows [m^2]; ``level`` is their minimum."""
     binding: str
     thrust_bound: np.ndarray
-    """Certified bound of ``max |f_i| / f_max_i`` over ``S_c``, per thruster [-]."""
+    """Proven bound of ``max |f_i| / f_max_i`` over ``S_c``, per thruster [-] (interval
+    enclosures, :func:`rigorous_bound`; cells are bisected only until they clear
+    ``1 - SAT_RTOL``, so a thruster near the limit reads close to it)."""
     lipschitz_share: np.ndarray
-    """Share of each thruster's bound that is Lipschitz margin [-]."""
+    """Share of each thruster's *estimated* bound (``thrust_bound_estimate``, the level
+    search's vertex maximum plus Lipschitz margin) that is margin [-]."""
     curvatures: tuple  # path curvatures covered [1/m]
     law: KinematicLaw = field(repr=False)
     P: np.ndarray = field(repr=False)
     mu: float = 0.0
+    thrust_bound_estimate: np.ndarray | None = None
+    """The level search's bound (vertex maximum plus an estimated Lipschitz margin) [-]."""
     box_scale: float = 1.0
     box_s1_factor: float = 1.0
     """``box`` is the largest-volume box of ``S_c`` with ``s1_max`` times
@@ -71,6 +78,9 @@ class Envelope:
         zPz = np.einsum("...i,ij,...j->...", np.asarray(z, float), self.P, np.asarray(z, float))
         return self.law.V(s1, y1, psi_f) + self.mu * zPz
 
+    thrust_bound_method: str = "interval"
+    """``interval`` (proven) or ``lipschitz_estimate`` (the current law, sec. 6.10.11)."""
+
     def to_dict(self) -> dict:
         """The ``envelope`` block of verify.json (without ``start_inside``)."""
         return dict(**self.box, level=self.level,
@@ -80,6 +90,9 @@ class Envelope:
                     box_scale=self.box_scale, box_s1_factor=self.box_s1_factor,
                     per_axis=self.per_axis, limits=self.limits, binding=self.binding,
                     thrust_bound=self.thrust_bound.tolist(),
+                    thrust_bound_method=self.thrust_bound_method,
+                    thrust_bound_estimate=(None if self.thrust_bound_estimate is None
+                                           else self.thrust_bound_estimate.tolist()),
                     lipschitz_share=self.lipschitz_share.tolist(),
                     curvatures=list(self.curvatures))
 
@@ -95,6 +108,11 @@ class _Model:
     """``dA/dp`` [1/s per m/s] (``A`` is affine in ``p``; checked)."""
     R_y: float
     R_s: float
+    tau_extra: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """Bound per body axis of any further additive term of ``tau_cmd`` [N, N, N m] (e.g.
+    a saturated force-bias estimate): THE one place to add it; :func:`extra_force` turns
+    it into a per-thruster bound that every cell bound adds (both laws)."""
+    # (pfctl/envelope/extra.py: extra_force)
 
 
 def _model(design, vessel, law, allocator=None) -> _Model:
@@ -144,9 +162,17 @@ def force_terms(m: _Model, s1, y1, e, kappa):
     Returns ``f0 (n, nt)``, ``H (n, 2, nt, 3)`` (at both ends of the range: the true one is
     their convex combination) and ``c (n, nt)``: ``f = T^+ tau = f0 + H(p) z + z_u c``.
     """
+    psi_f, phi, g0, g, L = kinematic_terms(m.ctrl.kin, s1, y1, e, kappa)
+    return assemble(m, phi, g0, g, L)
+
+
+def assemble(m: _Model, phi, g0, g, L):
+    """``(f0, H, c)`` of :func:`force_terms` from the kinematic pieces of any law of the
+    form ``u = K z + B^-1 (phi_dot - A(p) phi - P^-1 (Kz z + L^T)/(2 mu))`` with
+    ``phi_dot = e3 (g0 + g . z)`` (the current law adds its estimate-rate part to ``f0``'s
+    bound separately)."""
     c = m.ctrl
     ves, law, mu = c.vessel, c.kin, c.mu
-    psi_f, phi, g0, g, L = kinematic_terms(law, s1, y1, e, kappa)
     M = ves.B_u @ c.Binv                                  # tau = B_u K z + M ff
     Pinv = c.Pinv
     a = (np.outer(g0, M[:, 2]) - phi @ (M @ ves.A(law.u_d)).T - L @ (M @ Pinv).T / (2 * mu))
@@ -166,10 +192,23 @@ def thrust_bound_at(m: _Model, s1, y1, e, kappa):
     ``sup |h . z| = rho |P^-1/2 h|``; the ``z_u`` cross term with ``|z_u| <= rho
     sqrt(P^-1_11)``. Both (n, nt).
     """
-    f0, H, cz = force_terms(m, s1, y1, e, kappa)
+    return z_bound(m, *force_terms(m, s1, y1, e, kappa))
+
+
+def z_bound(m: _Model, f0, H, cz):
+    """``(|f0| + extra_force, beta)`` of :func:`thrust_bound_at` from the split."""
     Pinv = m.ctrl.Pinv
     lin = np.sqrt(np.einsum("nkti,ij,nktj->nkt", H, Pinv, H)).max(axis=1)
-    return np.abs(f0), lin + np.abs(cz) * np.sqrt(Pinv[0, 0])
+    return np.abs(f0) + extra_force(m), lin + np.abs(cz) * np.sqrt(Pinv[0, 0])
+
+
+def rigorous_bound(m: _Model, c: float, curvatures, n: int) -> tuple[np.ndarray, bool]:
+    """Proven ``sup_{S_c} |f_i| / f_max_i`` per thruster (max over the curvatures) and
+    whether all are below ``1 - SAT_RTOL``: interval enclosures on the ``n``-grid's cells,
+    bisected where they reach the limit (:func:`pfctl.envelope.interval.certify`)."""
+    rs = [certify(m, c, k, n, 1 - SAT_RTOL) for k in curvatures]
+    return (np.max([r["bound"] for r in rs], axis=0),
+            all(r["certified"] for r in rs))
 
 
 def _grid_bound(m: _Model, c: float, kappa: float, n: int):
@@ -210,22 +249,25 @@ def _grid_bound(m: _Model, c: float, kappa: float, n: int):
 
 def _cell_bound(F):
     """Upper bound of a function over each grid cell from its node values ``F``
-    (n0, n1, n2, k): the largest vertex value plus a Lipschitz margin.
+    (n0, ..., n_{d-1}, k) (any number ``d`` of grid axes): the largest vertex value plus a
+    Lipschitz margin.
 
     Every point of a cell is within half a step, per axis, of its nearest vertex, so
     ``sup_cell F <= max_vertices F + sum_ax L_ax h_ax / 2``. ``L_ax h_ax`` is estimated
     as ``LIPSCHITZ_SAFETY`` times the largest difference along ``ax`` on the cell's
-    edges and on those of its neighbouring cells (the 3x3x3 block). Returns
-    ``(bound, margin)``, each (n0-1, n1-1, n2-1, k).
+    edges and on those of its neighbouring cells (the 3^d block). Returns
+    ``(bound, margin)``, each (n0-1, ..., k).
     """
-    def cellmax(G, axes=(0, 1, 2)):
-        for ax in axes:
+    nd = F.ndim - 1
+
+    def cellmax(G, axes=None):
+        for ax in range(nd) if axes is None else axes:
             G = np.maximum(np.take(G, range(G.shape[ax] - 1), axis=ax),
                            np.take(G, range(1, G.shape[ax]), axis=ax))
         return G
 
     def dilate(G):
-        for ax in range(3):
+        for ax in range(nd):
             P = np.pad(G, [(1, 1) if a == ax else (0, 0) for a in range(G.ndim)],
                        mode="edge")
             G = np.maximum(np.maximum(np.take(P, range(0, G.shape[ax]), axis=ax),
@@ -234,9 +276,9 @@ def _cell_bound(F):
         return G
 
     margin = 0.0
-    for ax in range(3):
+    for ax in range(nd):
         dq = np.abs(np.diff(F, axis=ax))                  # along ax: already cell-sized
-        dq = cellmax(dq, tuple(a for a in range(3) if a != ax))
+        dq = cellmax(dq, tuple(a for a in range(nd) if a != ax))
         margin = margin + LIPSCHITZ_SAFETY * dilate(dq) / 2
     return cellmax(F) + margin, margin
 
@@ -381,10 +423,18 @@ def compute(design, vessel, path, law: KinematicLaw, allocator=None, n: int = 41
         lim = dict({k: float(v) for k, v in limits.items()}, **closed_form_limits(m))
     binding = min(lim, key=lim.get)
     c = float(lim[binding])
+    rig = rigorous_bound(m, c, curv, n) if c > 0 else (np.zeros(len(m.f_max)), True)
+    if limits is None and not rig[1]:  # the estimate's level is refuted: the proven one
+        lim["thrust"] = _bisect(lambda cc: rigorous_bound(m, cc, curv, n)[1],
+                                lim["thrust"], rtol=5e-3)
+        binding = min(lim, key=lim.get)
+        c = float(lim[binding])
+        rig = rigorous_bound(m, c, curv, n) if c > 0 else (np.zeros(len(m.f_max)), True)
     bounds = memo.get((c, n)) or [_grid_bound(m, c, k, n) for k in curv]
     k = np.argmax([b for b, _ in bounds], axis=0)
-    tb = np.array([bounds[kk][0][i] for i, kk in enumerate(k)])
+    tb_est = np.array([bounds[kk][0][i] for i, kk in enumerate(k)])
     share = np.array([bounds[kk][1][i] for i, kk in enumerate(k)])
+    tb = rig[0]
     mu, P = m.ctrl.mu, design.P
     sh = 1 - 1e-9  # strictly inside
     per_axis = dict(y1_max=float(np.sqrt(2 * c)) * sh, s1_max=float(np.sqrt(2 * c)) * sh,
@@ -394,7 +444,8 @@ def compute(design, vessel, path, law: KinematicLaw, allocator=None, n: int = 41
     env = Envelope(level=c, box=_box(c, law, P, mu), per_axis=per_axis,
                    limits={k: float(v) for k, v in lim.items()}, binding=binding,
                    thrust_bound=tb, lipschitz_share=share,
-                   curvatures=curv, law=law, P=np.asarray(P, float), mu=mu)
+                   curvatures=curv, law=law, P=np.asarray(P, float), mu=mu,
+                   thrust_bound_estimate=tb_est)
     if not c > 0:
         return env
     box, f, k = start_box(env, path, env.box)
