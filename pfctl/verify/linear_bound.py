@@ -12,6 +12,8 @@ error: a sound bound on the tail's largest ``|y1|``, a posteriori.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 
@@ -58,29 +60,30 @@ def error_jacobian(loop, s0: float, h=None):
     kappa = float(path.curvature(s0))
     xi0 = np.array([0.0, 0.0, -beta, kin.u_d, kin.v_d, kappa * np.hypot(kin.u_d, kin.v_d)])
 
-    flow = error_flow(loop, s0)
-
-    def f(xi, w):
-        return flow(xi[None], w[None])[0]
-
-    h = np.array([1e-2, 1e-2, 1e-5, 1e-4, 1e-4, 1e-6]) if h is None else h
-    w0 = np.zeros(5)
-    A = np.column_stack([(f(xi0 + hk * e, w0) - f(xi0 - hk * e, w0)) / (2 * hk)
-                         for hk, e in zip(h, np.eye(6))])
-    B = np.column_stack([(f(xi0, 1e-4 * e) - f(xi0, -1e-4 * e)) / 2e-4 for e in np.eye(5)])
+    h = np.array([1e-2, 1e-2, 1e-5, 1e-4, 1e-4, 1e-6]) if h is None else np.asarray(h, float)
+    # All 22 probes in one evaluation of the vectorized loop (rows are independent: the
+    # same numbers as 22 one-row calls, bitwise; tests/test_linear_bound.py checks it).
+    I6, I5 = np.eye(6), np.eye(5)
+    xs = np.concatenate([xi0 + h[:, None] * I6, xi0 - h[:, None] * I6, np.tile(xi0, (10, 1))])
+    ws = np.concatenate([np.zeros((12, 5)), 1e-4 * I5, -1e-4 * I5])
+    F = error_flow(loop, s0)(xs, ws)
+    A = np.column_stack([(F[k] - F[6 + k]) / (2 * h[k]) for k in range(6)])
+    B = np.column_stack([(F[12 + k] - F[17 + k]) / 2e-4 for k in range(5)])
     return A, B, xi0
 
 
-def peak_gains(A, B, groups, row: int = 1) -> np.ndarray:
-    """``int_0^inf |e_row^T exp(A t) B_g| dt`` per group ``g`` of input columns (2-norm
-    within a group): the peak-to-peak (L1) gain of a stable linear system,
-    ``sup |y| <= sum_g gain_g sup |w_g|``, tight for a constant input whenever the impulse
-    response keeps its sign; inf if ``A`` is not Hurwitz."""
+@functools.lru_cache(maxsize=8)
+def _powers(A_bytes: bytes, n_x: int, row: int):
+    """What :func:`peak_gains` needs of ``A`` alone, whatever ``B``: the step ``dt``,
+    ``E = expm(A dt)``, the rows ``e_row^T E^(m b)`` and the block length ``m``; None if
+    ``A`` is not Hurwitz. Cached on ``A``'s bytes: the first-order bound and the tail
+    bound of one run ask for the same ``A`` (the same numbers as computing them twice)."""
     from scipy.linalg import expm
 
+    A = np.frombuffer(A_bytes, float).reshape(n_x, n_x)
     ev = np.linalg.eigvals(A)
     if ev.real.max() >= 0:
-        return np.full(B.shape[1], np.inf)
+        return None
     T = 30.0 / -ev.real.max()
     n = 8000  # a multiple of the block length below
     dt = T / n
@@ -88,16 +91,33 @@ def peak_gains(A, B, groups, row: int = 1) -> np.ndarray:
     # vals[i] = e_row^T E^i B, in blocks of m: (e_row^T E^(m b)) (E^k B), so that the
     # sequential products are m + n/m small ones instead of n.
     m = 80
+    Em = np.linalg.matrix_power(E, m)
+    rows = np.empty((n // m + 1, n_x))
+    rows[0] = np.eye(n_x)[row]
+    for b in range(1, len(rows)):
+        rows[b] = rows[b - 1] @ Em
+    for a in (E, rows):
+        a.flags.writeable = False
+    return dt, E, rows, m
+
+
+def peak_gains(A, B, groups, row: int = 1) -> np.ndarray:
+    """``int_0^inf |e_row^T exp(A t) B_g| dt`` per group ``g`` of input columns (2-norm
+    within a group): the peak-to-peak (L1) gain of a stable linear system,
+    ``sup |y| <= sum_g gain_g sup |w_g|``, tight for a constant input whenever the impulse
+    response keeps its sign; inf if ``A`` is not Hurwitz."""
+    A = np.asarray(A, float)
+    pw = _powers(A.tobytes(), A.shape[0], row)
+    if pw is None:
+        return np.full(B.shape[1], np.inf)
+    dt, E, rows, m = pw
     EkB = np.empty((m,) + B.shape)
     EkB[0] = B
     for k in range(1, m):
         EkB[k] = E @ EkB[k - 1]
-    Em = np.linalg.matrix_power(E, m)
-    rows = np.empty((n // m + 1, A.shape[0]))
-    rows[0] = np.eye(A.shape[0])[row]
-    for b in range(1, len(rows)):
-        rows[b] = rows[b - 1] @ Em
-    vals = np.einsum("bi,kij->bkj", rows[:-1], EkB).reshape(-1, B.shape[1])
+    # vals[b, k, j] = rows[b] . EkB[k, :, j]: one gemm (einsum's loop took 30x longer)
+    vals = (rows[:-1] @ EkB.transpose(1, 0, 2).reshape(A.shape[0], -1)).reshape(
+        -1, B.shape[1])
     vals = np.vstack([vals, rows[-1] @ B])
     a = np.column_stack([np.linalg.norm(vals[:, g], axis=1) for g in groups])
     return dt * (a[1:-1].sum(axis=0) + 0.5 * (a[0] + a[-1]))
@@ -106,6 +126,24 @@ def peak_gains(A, B, groups, row: int = 1) -> np.ndarray:
 TAIL_FRACTION = 0.25
 """The last quarter of a run is its "tail": the steady regime the first-order bound is fed
 with (the disturbance measured there)."""
+
+
+def nominal_loop(spec, design):
+    """The nominal closed loop the bounds linearize: the design's law on the nominal
+    vessel, ideal actuators (no allocation, no limits)."""
+    from ..closedloop import ClosedLoop
+    from ..control import Controller
+    from ..guidance import KinematicLaw
+    from ..paths import from_spec as path_from_spec
+    from ..vessel import from_spec as vessel_from_spec
+
+    ves = vessel_from_spec(spec.vessel)
+    p_min, p_max = design.p_range
+    ctrl = Controller(law=spec.simulation.law, kin=KinematicLaw.from_spec(spec.guidance),
+                      vessel=ves, W_ends=design.W_ends(), P=design.P, Kz=design.Kz_law,
+                      mu=float(design.attrs["mu"]), p_min=p_min, p_max=p_max)
+    return ClosedLoop(controller=ctrl, path=path_from_spec(spec.path), vessel=ves,
+                      truth=None, allocator=None, limit=False)
 
 
 def linear_ultimate_bound(spec, design, sim: dict, d: np.ndarray, ok: np.ndarray) -> dict:
@@ -119,20 +157,8 @@ def linear_ultimate_bound(spec, design, sim: dict, d: np.ndarray, ok: np.ndarray
     ``d``. Returns the bound [m], the gains and the tail maxima, and the a posteriori
     tail bound of :func:`tail_bound` (``y1_tail_bound``) with the observed ``tail_abs_y1``.
     """
-    from ..closedloop import ClosedLoop
-    from ..control import Controller
-    from ..guidance import KinematicLaw
-    from ..paths import from_spec as path_from_spec
-    from ..vessel import from_spec as vessel_from_spec
-
-    ves = vessel_from_spec(spec.vessel)
-    path = path_from_spec(spec.path)
-    p_min, p_max = design.p_range
-    ctrl = Controller(law=spec.simulation.law, kin=KinematicLaw.from_spec(spec.guidance),
-                      vessel=ves, W_ends=design.W_ends(), P=design.P, Kz=design.Kz_law,
-                      mu=float(design.attrs["mu"]), p_min=p_min, p_max=p_max)
-    loop = ClosedLoop(controller=ctrl, path=path, vessel=ves, truth=None, allocator=None,
-                      limit=False)
+    loop = nominal_loop(spec, design)
+    ves, path = loop.vessel, loop.path
     t = np.asarray(sim["t"], float)
     tail = ok & (t >= t[-1] - TAIL_FRACTION * (t[-1] - t[0]))
     if not tail.any():

@@ -45,51 +45,81 @@ from .linear_bound import (  # noqa: F401 (re-exported: the first-order bound mo
 
 @functools.lru_cache(maxsize=4)
 def _rays(n: int):
-    """``cos, sin`` of ``n`` ray angles evenly spaced on ``[0, pi/2]``, and the angles."""
+    """``cos, sin`` of ``n`` ray angles evenly spaced on ``[0, pi/2]``, the angles, and
+    the products ``cos sin, cos^2, sin^2``."""
     th = np.linspace(0.0, np.pi / 2, n)
-    out = (np.cos(th), np.sin(th), th)
+    c, s = np.cos(th), np.sin(th)
+    out = (c, s, th, c * s, c * c, s * s)
     for a in out:
         a.flags.writeable = False
     return out
 
 
-def residual_level(b1, lam, a1, a0, c1, cx, cz, n=20001) -> float:
+@functools.lru_cache(maxsize=4)
+def _rays_every(n: int, step: int):
+    """Every ``step``-th ray of :func:`_rays` (contiguous copies): ``c, s, cs, c2, s2``."""
+    c, s, _, cs, c2, s2 = _rays(n)
+    out = tuple(np.ascontiguousarray(a[::step]) for a in (c, s, cs, c2, s2))
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
+@functools.lru_cache(maxsize=4)
+def _unit(points: int) -> np.ndarray:
+    u = np.linspace(0.0, 1.0, points)
+    u.flags.writeable = False
+    return u
+
+
+def residual_level(b1, lam, a1, a0, c1, cx, cz, n=20001, stages: int = 7,
+                   points: int = 33, coarse: int = 10) -> float:
     """Largest ``V1 = cx X^2 + cz Z^2`` where ``-b1 X^2 - lam Z^2 + a1 X Z + a0 Z + c1 X >= 0``
     (``X, Z >= 0``); inf when the quadratic part is not negative definite.
 
     Rays are cast in the rescaled plane ``(sqrt(b1) X, sqrt(lam) Z)``, where the quadratic
-    part is round, then the best ray is refined by golden section, so that a peak between
-    rays (``b1 << lam``) is not missed.
+    part is round; the bracket of the best ray (its two neighbours) is then refined by
+    ``stages`` vectorized grids of ``points`` angles, each around the best angle of the
+    previous one (a factor ``(points - 1) / 2 = 16`` per stage: ``1.6e-4 / 16^7 = 6e-13``
+    rad after 7), so that a peak between rays (``b1 << lam``) is not missed. The same level
+    as the golden section it replaced, to round-off (tests/test_residual_level.py).
+
+    The best of the ``n`` rays is found on every ``coarse``-th ray first, then among the
+    ``2 coarse + 1`` rays around that one: the same ray as a scan of all ``n`` unless two
+    separate peaks are within the coarse grid's error of each other (not met on the
+    tested cases; ``coarse=1`` scans every ray).
     """
     if b1 <= 0 or lam <= 0 or a1 >= 2 * np.sqrt(b1 * lam):
         return float("inf")
     b1, lam, a1, a0, c1, cx, cz = map(float, (b1, lam, a1, a0, c1, cx, cz))
     sb, sl = math.sqrt(b1), math.sqrt(lam)
+    k_cs, k_s, k_c, k_x, k_z = a1 / (sb * sl), a0 / sl, c1 / sb, cx / b1, cz / lam
 
-    def levels():  # on every ray (their cos and sin computed once per n)
-        c, s, _ = _rays(n)
-        q = 1.0 - a1 * c * s / (sb * sl)
-        rho = np.maximum(a0 * s / sl + c1 * c / sb, 0.0) / q
-        return rho**2 * (cx * c**2 / b1 + cz * s**2 / lam)
+    def levels(c, s, cs, c2, s2):  # the level on the rays of cos c, sin s
+        rho = np.maximum(k_s * s + k_c * c, 0.0) / (1.0 - k_cs * cs)
+        return rho * rho * (k_x * c2 + k_z * s2)
 
-    def level(th):  # the same on one angle, in Python floats (the golden section)
-        c, s = math.cos(th), math.sin(th)
-        q = 1.0 - a1 * c * s / (sb * sl)
-        rho = max(a0 * s / sl + c1 * c / sb, 0.0) / q
-        return rho**2 * (cx * c**2 / b1 + cz * s**2 / lam)
-
-    th = _rays(n)[2]
-    vals = levels()
-    j = int(np.argmax(vals))
+    c, s, th, cs, c2, s2 = _rays(n)
+    if coarse > 1 and (n - 1) % coarse == 0:
+        jc = coarse * int(np.argmax(levels(*_rays_every(n, coarse))))
+        i0, i1 = max(jc - coarse, 0), min(jc + coarse, n - 1) + 1
+        win = levels(c[i0:i1], s[i0:i1], cs[i0:i1], c2[i0:i1], s2[i0:i1])
+        j = i0 + int(np.argmax(win))
+        best = float(win[j - i0])
+    else:
+        vals = levels(c, s, cs, c2, s2)
+        j = int(np.argmax(vals))
+        best = float(vals[j])
     lo, hi = float(th[max(j - 1, 0)]), float(th[min(j + 1, n - 1)])
-    for _ in range(80):
-        a = hi - 0.618033988749895 * (hi - lo)
-        b = lo + 0.618033988749895 * (hi - lo)
-        if level(a) > level(b):
-            hi = b
-        else:
-            lo = a
-    return float(max(vals[j], level(0.5 * (lo + hi))))
+    u = _unit(points)
+    for _ in range(stages):
+        g = lo + (hi - lo) * u
+        cg, sg = np.cos(g), np.sin(g)
+        v = levels(cg, sg, cg * sg, cg * cg, sg * sg)
+        k = int(np.argmax(v))
+        best = max(best, float(v[k]))
+        lo, hi = float(g[max(k - 1, 0)]), float(g[min(k + 1, points - 1)])
+    return best
 
 
 def mismatch_samples(spec, sim: dict, P: np.ndarray, p_range, d=None) -> np.ndarray:
