@@ -153,6 +153,11 @@ _RECHECKS: dict = {}
 samples and seed."""
 
 
+_GRID_MEMO: dict = {}
+"""The current law's grid bounds by :func:`_memo_key` and ``(level, grid)``: the level
+the search of ``pfctl design`` ends at is the one verify evaluates (same process)."""
+
+
 def _memo_key(design, spec, n: int) -> str:
     """What the envelope depends on: the design's matrices and scalars, and the spec's
     vessel, path, guidance and allocation."""
@@ -165,7 +170,8 @@ def _memo_key(design, spec, n: int) -> str:
     keys = [design.attrs.get(k) for k in ("mu", "R_y", "R_s")] + list(design.p_range)
     dump = spec.model_dump(mode="json")
     law = dump["simulation"]["law"]
-    cur = ([dump["design"].get(k) for k in ("current_max", "observer", "R_y", "R_s")]
+    cur = ([dump["design"].get(k) for k in ("current_max", "observer", "bias_observer", "R_y",
+                                            "R_s")]
            if law == CURRENT_LAW else [])
     h.update(json.dumps([keys, n, dump["vessel"], dump["path"], dump["guidance"],
                          dump["simulation"]["allocation"], law, cur], sort_keys=True,
@@ -203,14 +209,17 @@ def envelope_of(design, spec, built_model=None, n: int | None = None,
     in design.h5 if there are any (``use_stored``), remembered per process."""
     n = n or spec.verify.envelope_grid
     lim = stored_limits(design, n) if use_stored else None
-    key = _memo_key(design, spec, n) + repr(sorted((lim or {}).items()))
+    base = _memo_key(design, spec, n)
+    key = base + repr(sorted((lim or {}).items()))
     if key not in _MEMO:
         if len(_MEMO) > 64:
             _MEMO.clear()
+            _GRID_MEMO.clear()
         ves, path, law, alloc = built_model or built(spec)
-        if spec.simulation.law == CURRENT_LAW:
+        if spec.simulation.law == CURRENT_LAW:  # design's search and verify share grids
             _MEMO[key] = current_env.compute(design, spec, ves, path, law, alloc,
-                                             current_grid(n), limits=lim)
+                                             current_grid(n), limits=lim,
+                                             memo=_GRID_MEMO.setdefault(base, {}))
         else:
             _MEMO[key] = compute(design, ves, path, law, alloc, n, limits=lim)
     return _MEMO[key]

@@ -137,17 +137,23 @@ def kinematic_terms(claw, s1, y1, e, kappa, cs, cy):
     phi = np.stack([zero + kin.u_d, zero + kin.v_d, base["r_d"]], axis=-1)
     cf, sf = np.cos(psi_f), np.sin(psi_f)
 
-    def rate(nu, cdot):
-        u, v, r = nu[..., 0], nu[..., 1], nu[..., 2]
-        ds1 = -sd * (1 - kappa * y1) + u * cf - v * sf + cs
-        dy1 = -kappa * sd * s1 + u * sf + v * cf + cy
-        return claw.parts(ad.Dual(s1, ds1), ad.Dual(y1, dy1), ad.Dual(psi_f, r - kappa * sd),
-                          ad.Dual(kappa + zero, zero), ad.Dual(zero, kappa * sd),
-                          ad.Dual(cs, zero + cdot[0]), ad.Dual(cy, zero + cdot[1]))["r_d"].der
-
-    g0 = rate(phi, (0.0, 0.0))
-    g = np.stack([rate(phi + np.eye(3)[j], (0.0, 0.0)) - g0 for j in range(3)], axis=-1)
-    G = np.stack([rate(phi, np.eye(2)[j]) - g0 for j in range(2)], axis=-1)
+    # r_d_dot along the six directions (nu = phi, phi + e_j; Vu_dot = e_k) in one dual
+    # pass: the derivative parts carry a leading axis of directions (every operation of
+    # :mod:`pfctl.ad` broadcasts the value against it, elementwise as six passes would).
+    nus = [phi] + [phi + np.eye(3)[j] for j in range(3)] + [phi, phi]
+    cdots = [(0.0, 0.0)] * 4 + [(1.0, 0.0), (0.0, 1.0)]
+    ds1 = np.stack([-sd * (1 - kappa * y1) + nu[..., 0] * cf - nu[..., 1] * sf + cs
+                    for nu in nus])
+    dy1 = np.stack([-kappa * sd * s1 + nu[..., 0] * sf + nu[..., 1] * cf + cy for nu in nus])
+    dpsi = np.stack([nu[..., 2] - kappa * sd for nu in nus])
+    dcs, dcy = (np.stack([zero + cd[k] for cd in cdots]) for k in range(2))
+    der = claw.parts(ad.Dual(s1, ds1), ad.Dual(y1, dy1), ad.Dual(psi_f, dpsi),
+                     ad.Dual(kappa + zero, zero), ad.Dual(zero, zero + kappa * sd),
+                     ad.Dual(cs, dcs), ad.Dual(cy, dcy))["r_d"].der
+    der = np.broadcast_to(der, (6,) + s1.shape)
+    g0 = der[0]
+    g = np.stack([der[1 + j] - g0 for j in range(3)], axis=-1)
+    G = np.stack([der[4 + j] - g0 for j in range(2)], axis=-1)
     L = claw.coupling(s1, base["g_y"], e, psi_f, kin.gamma)
     return psi_f, phi, g0, g, G, L
 
@@ -190,13 +196,16 @@ def _grid_bound(m, claw, c: float, kappa: float, n: int, vdot_max: float, n_c: i
         ys = side * half
         S, Y, E = np.meshgrid(xs, ys, xs, indexing="ij")
         sh = S.shape
-        full = sh + (n_c, n_c)  # every node and estimate in one vectorized pass
-        pts = [np.broadcast_to(v, full).ravel() for v in (
-            (r * S)[..., None, None], (r * Y + side * Y1_SIDE)[..., None, None],
-            (np.sqrt(law.gamma) * r * E)[..., None, None], cg[:, None], cg[None, :])]
-        a, b = thrust_bound_at(m, claw, *pts[:3], kappa, *pts[3:], vdot_max)
-        A0 = (a / m.f_max).reshape(full + (nt,))
-        bt = (b / m.f_max).reshape(full + (nt,))
+        A0 = np.zeros(sh + (n_c, n_c, nt))
+        bt = np.zeros_like(A0)
+        row = sh + (n_c,)  # one vectorized pass per estimate row (cache-sized arrays)
+        pts = [np.broadcast_to(v, row).ravel() for v in (
+            (r * S)[..., None], (r * Y + side * Y1_SIDE)[..., None],
+            (np.sqrt(law.gamma) * r * E)[..., None], cg)]
+        for i, cs in enumerate(cg):
+            a, b = thrust_bound_at(m, claw, *pts[:3], kappa, cs, pts[3], vdot_max)
+            A0[:, :, :, i] = (a / m.f_max).reshape(row + (nt,))
+            bt[:, :, :, i] = (b / m.f_max).reshape(row + (nt,))
         Acell, bcell = _cell_bound(A0), _cell_bound(bt)
         lo = [np.where(v[:-1] * v[1:] <= 0, 0.0, np.minimum(v[:-1]**2, v[1:]**2))
               for v in (xs, ys)]
@@ -305,9 +314,12 @@ def _predicted_level(bound, c0, slope, hi, limit, rtol=5e-3, btol=1e-3, steps=4)
 
 
 def compute(design, spec, vessel, path, law, allocator=None, n: int = 21,
-            limits: dict | None = None, tau_extra=None) -> CurrentEnvelope:
+            limits: dict | None = None, tau_extra=None,
+            memo: dict | None = None) -> CurrentEnvelope:
     """The envelope of the current law (see the module docstring); ``limits``: stored
-    result (no search); ``tau_extra``: a further bounded force per body axis [N, N, N m]."""
+    result (no search); ``tau_extra``: a further bounded force per body axis [N, N, N m];
+    ``memo``: grid bounds by ``(level, grid)`` already evaluated for these same arguments
+    (filled in; ``envelope_of`` keeps one per design and spec)."""
     m = _model(design, vessel, law, allocator)
     extra0 = np.zeros(3) if tau_extra is None else np.asarray(tau_extra, float)
     claw = law_of(spec, design, m.ctrl, path)
@@ -317,7 +329,7 @@ def compute(design, spec, vessel, path, law, allocator=None, n: int = 21,
 
     Po, beta, k2 = claw.observer.P, float(claw.beta), claw.observer.k2
     curv = tuple(float(k) for k in np.unique(np.asarray(path.k, float)))
-    memo: dict = {}
+    memo = {} if memo is None else memo
 
     def bounds(cc, nn=n):
         if (cc, nn) not in memo:
