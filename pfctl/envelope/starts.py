@@ -31,11 +31,20 @@ def _closest_near(path, xy, hint, window: float):
     j = np.argmin(d2, axis=1)
     step = 2 * window / 40
     lo, hi = grid[np.arange(len(j)), j] - step, grid[np.arange(len(j)), j] + step
-    for _ in range(50):
-        a, b = hi - 0.618033988749895 * (hi - lo), lo + 0.618033988749895 * (hi - lo)
-        fa = np.sum((path.point(path.wrap(a)) - xy) ** 2, axis=-1)
-        fb = np.sum((path.point(path.wrap(b)) - xy) ** 2, axis=-1)
-        lo, hi = np.where(fa < fb, lo, a), np.where(fa < fb, b, hi)
+    g = 0.618033988749895
+
+    def f(s):
+        return np.sum((path.point(path.wrap(s)) - xy) ** 2, axis=-1)
+
+    a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+    fa, fb = f(a), f(b)
+    for _ in range(50):  # one new point per step: the kept inner point is reused
+        left = fa < fb
+        lo, hi = np.where(left, lo, a), np.where(left, b, hi)
+        new = np.where(left, hi - g * (hi - lo), lo + g * (hi - lo))
+        fn = f(new)
+        a, b = np.where(left, new, b), np.where(left, a, new)
+        fa, fb = np.where(left, fn, fb), np.where(left, fa, fn)
     return path.wrap(0.5 * (lo + hi))
 
 
