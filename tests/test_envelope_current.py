@@ -241,3 +241,37 @@ def test_the_crab_law_on_intervals(cur):
     a_pt, b_pt = CE.thrust_bound_at(m, claw, p[0], p[1], p[2], k, p[3], p[4], 1e-5)
     assert np.all(a_pt.reshape(100, nb, -1) <= A0c[None])
     assert np.all(b_pt.reshape(100, nb, -1) <= bc[None])
+
+
+@pytest.mark.parametrize("c0, slope_guess", [(20.0, 0.25), (40.0, 0.25), (26.0, 1.5),
+                                              (5.0, 0.05)])
+def test_predicted_level_finds_the_crossing_of_a_power_law(c0, slope_guess):
+    """The fine-grid search (``_predicted_level``) against a closed form: ``bound(c) =
+    (c / c_star)^s``, crossing the limit at ``c_star`` exactly. Whatever the first guess
+    (below, above) and the slope it is given (right, 6x off), the level is certified
+    (``bound < limit``), within the stopping rule of the crossing, and found in a few
+    evaluations."""
+    c_star, s, limit = 26.4, 0.27, 1.0
+    calls = []
+
+    def bound(c):
+        calls.append(c)
+        return (c / c_star) ** s
+
+    got = CE._predicted_level(bound, c0, slope_guess, 1e4, limit)
+    assert bound(got) < limit
+    assert got > c_star * np.exp(-max(5e-3, 1e-3 / s)) * (1 - 1e-12)
+    assert len(calls) <= 12
+    assert CE._predicted_level(bound, c0, slope_guess, 10.0, limit) == 10.0  # hi certified
+
+
+def test_coarse_slope_is_the_secant_across_the_crossing():
+    """``_coarse_slope`` of a memo of ``(c, n) -> [(bound, share)]`` entries: the secant
+    between the largest certified and the smallest uncertified coarse level."""
+    lim = 1 - E.level.SAT_RTOL
+    memo = {(c, 11): [(np.array([(c / 13.0) ** 0.3]), None)] for c in (5.0, 12.0, 14.0, 30.0)}
+    memo[(25.0, 21)] = [(np.array([0.5]), None)]  # other grids are ignored
+    want = np.log((14 / 13) ** 0.3 / (12 / 13) ** 0.3) / np.log(14 / 12)
+    assert CE._coarse_slope(memo, 11) == pytest.approx(want, rel=1e-12)
+    assert want == pytest.approx(0.3, rel=1e-12) and lim < 1
+    assert CE._coarse_slope({(5.0, 11): [(np.array([0.5]), None)]}, 11) == 0.25

@@ -285,32 +285,36 @@ def _coarse_slope(memo: dict, nn: int) -> float:
     return float(s) if np.isfinite(s) and s > 0.02 else 0.25
 
 
-def _predicted_level(bound, c0, slope, hi, limit, rtol=5e-3, btol=1e-3, steps=4):
+def _predicted_level(bound, c0, slope, hi, limit, rtol=5e-3, btol=1e-3, steps=6):
     """Largest ``c`` in ``(0, hi]`` with ``bound(c) < limit`` (``bound`` increasing), as
     :func:`pfctl.envelope.level._largest_below` decides it (bracket within ``rtol`` or a
     certified bound within ``btol`` of ``limit``), from a first guess ``c0``: Newton steps on
-    ``log bound`` against ``log c`` with the coarse grid's slope, aimed at ``btol / 2`` below
-    the limit, until a certified end is within ``btol`` (usually one step) or the limit is
-    bracketed (then Illinois on the bracket). Every returned level is one ``bound`` certified.
-    """
+    ``log bound`` against ``log c`` with the coarse grid's slope (then the secant of the
+    fine evaluations), aimed at ``btol / 2`` below the limit, until a certified end is
+    within ``btol`` (usually one step) or the limit is bracketed (then Illinois on the
+    bracket). Every returned level is one ``bound`` certified (``hi`` itself if it is)."""
     la, lh, tgt = np.log(limit), np.log(hi), np.log(limit) - 0.5 * btol
-    a = b = None                                   # (log c, log bound): certified, not
+    a = b = prev = None                   # (log c, log bound, c): certified, not
     x = min(np.log(c0), lh)
     for _ in range(steps):
-        hx = float(np.log(bound(float(np.exp(x)))))
+        cx = float(hi) if x >= lh else float(np.exp(x))  # hi itself, not exp(log(hi))
+        hx = float(np.log(bound(cx)))
         if hx < la:
-            a = (x, hx) if a is None or x > a[0] else a
+            a = (x, hx, cx) if a is None or x > a[0] else a
             if hx >= la - btol or x >= lh:
-                return float(np.exp(x))
+                return cx
         else:
-            b = (x, hx) if b is None or x < b[0] else b
+            b = (x, hx, cx) if b is None or x < b[0] else b
         if a is not None and b is not None:
-            return _largest_below(bound, float(np.exp(a[0])), float(np.exp(b[0])), limit,
-                                  rtol, btol)
+            return _largest_below(bound, a[2], b[2], limit, rtol, btol)
+        if prev is not None and abs(x - prev[0]) > 1e-9:  # then the secant of the grid
+            sec = (hx - prev[1]) / (x - prev[0])
+            slope = sec if np.isfinite(sec) and sec > 0 else slope
+        prev = (x, hx)
         x = min(x + float(np.clip((tgt - hx) / slope, -np.log(2), np.log(2))), lh)
     if a is not None:
-        return float(np.exp(a[0]))
-    return _bisect(lambda cc: bound(cc) < limit, float(np.exp(b[0])), rtol=rtol)
+        return a[2]
+    return _bisect(lambda cc: bound(cc) < limit, b[2], rtol=rtol)
 
 
 def compute(design, spec, vessel, path, law, allocator=None, n: int = 21,
