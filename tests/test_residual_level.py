@@ -51,11 +51,11 @@ def _cases(n, seed):
         yield b1, lam, a1, a0, c1, cx, cz
 
 
-@pytest.mark.parametrize("args", list(_cases(400, 11)))
-def test_equals_the_golden_section_reference(args):
-    new, ref = residual_level(*args), _reference(*args)
-    assert new == pytest.approx(ref, rel=1e-9, abs=0.0)
-    assert new >= ref * (1 - 1e-12)  # never below: the best ray is kept, then refined
+def test_equals_the_golden_section_reference():
+    for args in _cases(400, 11):
+        new, ref = residual_level(*args), _reference(*args)
+        assert new == pytest.approx(ref, rel=1e-9, abs=0.0), args
+        assert new >= ref * (1 - 1e-12), args  # never below: best ray kept, then refined
 
 
 def test_the_sweeps_regime_b1_much_smaller_than_lam():
@@ -65,7 +65,7 @@ def test_the_sweeps_regime_b1_much_smaller_than_lam():
 
 
 @pytest.mark.parametrize("args", list(_cases(20, 5)))
-def test_against_a_dense_brute_force(args):
+def test_against_a_dense_brute_force(args):  # 20 cases, each a 2e6-direction scan
     """Largest V1 on the set {bound >= 0}, on 2e6 directions of the *unscaled* (X, Z)
     plane, where the boundary's radius is the root of the bound along the direction: the
     level is attained, and nothing larger is found."""
@@ -98,14 +98,15 @@ def _hard_cases(n, seed, closest=-9):
         yield b1, lam, a1, a0, c1, 0.5, 10.0 ** rng.uniform(-3, 3)
 
 
-@pytest.mark.parametrize("args", list(_cases(400, 11)) + list(_hard_cases(200, 3)))
-def test_the_coarse_scan_finds_the_best_ray_of_the_full_scan(args):
+def test_the_coarse_scan_finds_the_best_ray_of_the_full_scan():
     """The coarse-then-window scan gives bitwise the level of a scan of every ray."""
-    assert residual_level(*args) == residual_level(*args, coarse=1)
+    for args in list(_cases(400, 11)) + list(_hard_cases(200, 3)):
+        assert residual_level(*args) == residual_level(*args, coarse=1), args
 
 
-@pytest.mark.parametrize("args", list(_hard_cases(200, 3, closest=-6)))
-def test_narrow_peaks_equal_the_reference(args):
+def test_narrow_peaks_equal_the_reference():
     """Closer to the edge than 1e-6 the level itself is ill-conditioned (1 - a1 cs/(...)
     cancels: round-off / margin, 2e-8 relative at a margin of 1e-9), in both versions."""
-    assert residual_level(*args) == pytest.approx(_reference(*args), rel=1e-9, abs=0.0)
+    for args in _hard_cases(200, 3, closest=-6):
+        assert residual_level(*args) == pytest.approx(_reference(*args), rel=1e-9,
+                                                      abs=0.0), args
