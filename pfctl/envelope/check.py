@@ -204,7 +204,7 @@ def design_attrs(design, spec) -> dict:
 
 
 def envelope_of(design, spec, built_model=None, n: int | None = None,
-                use_stored: bool = True) -> Envelope:
+                use_stored: bool = True) -> Envelope | current_env.CurrentEnvelope:
     """:func:`compute` for a spec (grid ``verify.envelope_grid``), from the limits stored
     in design.h5 if there are any (``use_stored``), remembered per process."""
     n = n or spec.verify.envelope_grid
@@ -231,7 +231,8 @@ def current_grid(n: int) -> int:
     return max(11, (n - 1) // 2 + 1)
 
 
-def verify_block(design, spec, sim: dict | None = None, env: Envelope | None = None,
+def verify_block(design, spec, sim: dict | None = None,
+                 env: Envelope | current_env.CurrentEnvelope | None = None,
                  samples: int | None = None) -> tuple[dict, str, str]:
     """The ``envelope`` block of verify.json, a status (``pass``/``fail``) and a summary.
 
@@ -264,13 +265,17 @@ def verify_block(design, spec, sim: dict | None = None, env: Envelope | None = N
     if _RECHECKS.get(rkey, (None,))[0] is not env:  # the recheck does not depend on the start
         if len(_RECHECKS) > 64:
             _RECHECKS.clear()
-        fn = current_check.recheck if is_current else recheck
-        _RECHECKS[rkey] = (env, fn(env, design, ves, path, law, alloc, samples=n,
-                                   seed=spec.verify.seed))
+        if isinstance(env, current_env.CurrentEnvelope):
+            res = current_check.recheck(env, design, ves, path, law, alloc, samples=n,
+                                        seed=spec.verify.seed)
+        else:
+            res = recheck(env, design, ves, path, law, alloc, samples=n, seed=spec.verify.seed)
+        _RECHECKS[rkey] = (env, res)
     rc = _RECHECKS[rkey][1]
     i0 = spec.simulation.initial
     eta0, nu0 = [i0.x, i0.y, i0.psi], [i0.u, i0.v, i0.r]
-    if is_current:  # V_T of the start as the simulation starts it (q_hat = q, V_hat = 0)
+    if isinstance(env, current_env.CurrentEnvelope):  # V_T of the start as simulated
+        # (q_hat = q, V_hat = 0)
         cur = spec.simulation.plant.current
         V_c = cur.speed * np.array([np.cos(cur.direction), np.sin(cur.direction)])
         start_V_T = current_env.start_V_T(env, path, eta0, nu0, V_c)
@@ -292,7 +297,8 @@ def verify_block(design, spec, sim: dict | None = None, env: Envelope | None = N
                                                        if not v))
     V1 = np.zeros(0)  # V1, or V_T for the current law, along the run
     if sim is not None and not reasons:
-        V1 = (current_check.run_V_T(env, sim) if is_current else np.asarray(sim["V1"]))
+        V1 = (current_check.run_V_T(env, sim) if isinstance(env, current_env.CurrentEnvelope)
+              else np.asarray(sim["V1"]))
     entry = np.flatnonzero(V1 <= env.level)  # from here on the run is certified
     if entry.size:
         i = int(entry[0])

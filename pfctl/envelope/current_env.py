@@ -203,7 +203,8 @@ def _grid_bound(m, claw, c: float, kappa: float, n: int, vdot_max: float, n_c: i
             (r * S)[..., None], (r * Y + side * Y1_SIDE)[..., None],
             (np.sqrt(law.gamma) * r * E)[..., None], cg)]
         for i, cs in enumerate(cg):
-            a, b = thrust_bound_at(m, claw, *pts[:3], kappa, cs, pts[3], vdot_max)
+            a, b = thrust_bound_at(m, claw, pts[0], pts[1], pts[2], kappa, cs, pts[3],
+                                   vdot_max)
             A0[:, :, :, i] = (a / m.f_max).reshape(row + (nt,))
             bt[:, :, :, i] = (b / m.f_max).reshape(row + (nt,))
         Acell, bcell = _cell_bound(A0), _cell_bound(bt)
