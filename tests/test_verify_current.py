@@ -169,6 +169,9 @@ def test_straight_line_estimates_both_components(make_spec, configs_dir, base, c
     d["simulation"]["t_final"] = 500.0
     d["simulation"]["plant"] = {"model": "nominal",
                                 "current": {"speed": 0.35, "direction_deg": 110.0}}
+    # The estimator is under test, not the envelope (tests/test_envelope_current.py): its
+    # level search on this design would double the test's time.
+    d.setdefault("verify", {})["envelope"] = False
     spec = make_spec(d)
     design = config_design("straight_line")[1]
     traj, checks, status = run_and_verify(spec, design)
