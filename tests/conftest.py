@@ -233,6 +233,24 @@ def circle_design(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.fixture(scope="module")
+def circle(circle_design):
+    """paper_circle's ``(spec, design, vessel, kinematic law, path curvatures)`` from the
+    session's design (the sampled-data and thruster-lag certificates' tests)."""
+    from pfctl import paths
+    from pfctl import vessel as vessel_mod
+    from pfctl.guidance import KinematicLaw
+    from pfctl.io.hdf5 import read_design
+    from pfctl.io.yamlspec import load_spec
+
+    design, _ = read_design(circle_design / "design.h5")
+    spec, _ = load_spec(CIRCLE)
+    ves = vessel_mod.from_spec(spec.vessel)
+    kin = KinematicLaw.from_spec(spec.guidance)
+    path = paths.from_spec(spec.path)
+    return spec, design, ves, kin, path.k
+
+
 @pytest.fixture
 def copy_run(tmp_path):
     def copy_(src, name="run") -> Path:

@@ -18,27 +18,11 @@ import numpy as np
 import pytest
 import yaml
 
-from pfctl import paths
-from pfctl import vessel as vessel_mod
 from pfctl.design import lag, sampled
-from pfctl.guidance import KinematicLaw
-from pfctl.io.hdf5 import read_design
-from pfctl.io.yamlspec import load_spec, spec_from_mapping
+from pfctl.io.yamlspec import spec_from_mapping
 from pfctl.simulate import build_loop
 
-from conftest import CIRCLE
-
 pytestmark = pytest.mark.slow  # designs and end-to-end runs
-
-
-@pytest.fixture(scope="module")
-def circle(circle_design):
-    design, _ = read_design(circle_design / "design.h5")
-    spec, _ = load_spec(CIRCLE)
-    ves = vessel_mod.from_spec(spec.vessel)
-    kin = KinematicLaw.from_spec(spec.guidance)
-    path = paths.from_spec(spec.path)
-    return spec, design, ves, kin, path.k
 
 
 @pytest.fixture(scope="module")

@@ -16,29 +16,12 @@ import pytest
 import scipy.integrate as si
 import scipy.linalg as sla
 
-from pfctl import paths
-from pfctl import vessel as vessel_mod
 from pfctl.design import sampled
-from pfctl.guidance import KinematicLaw
-from pfctl.io.hdf5 import read_design
-from pfctl.io.yamlspec import load_spec
 from pfctl.ode import dopri5
 from pfctl.simulate import build_loop, simulate
 from pfctl.trajectory import record
 
-from conftest import CIRCLE
-
 pytestmark = pytest.mark.slow  # end-to-end: designs, runs, compiles (make test runs it)
-
-
-@pytest.fixture(scope="module")
-def circle(circle_design):
-    design, _ = read_design(circle_design / "design.h5")
-    spec, _ = load_spec(CIRCLE)
-    ves = vessel_mod.from_spec(spec.vessel)
-    kin = KinematicLaw.from_spec(spec.guidance)
-    path = paths.from_spec(spec.path)
-    return spec, design, ves, kin, path.k
 
 
 @pytest.fixture(scope="module")

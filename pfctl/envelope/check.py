@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from . import current_check, current_env
-from .level import LAW_REASON, SAT_RTOL, Envelope, _model, compute
+from .level import LAW_REASON, SAT_RTOL, Envelope, _model, applied, compute
 from .starts import state_from_errors
 from .states import built, from_spec, not_covered, start_inside
 
@@ -67,15 +67,7 @@ def recheck(env: Envelope, design, vessel, path, law, allocator=None, samples: i
                           sig["psi_f"] - (e + law.delta(y1))])))))
             tau_cmd = sig["tau_cmd"]
             frac = np.max(np.abs(tau_cmd @ m.T_pinv.T) / m.f_max, axis=1)
-            if allocator is not None:
-                f = allocator.allocate_many(tau_cmd)
-                sat = allocator.saturated(f, rtol=SAT_RTOL)
-                tau = f @ allocator.thrusters.T.T
-            else:
-                sat = np.any(np.abs(tau_cmd) >= vessel.tau_max, axis=1)
-                tau = np.clip(tau_cmd, -vessel.tau_max, vessel.tau_max)
-            nu_dot = np.einsum("ij,nj->ni", vessel.Minv,
-                               tau - np.einsum("nij,nj->ni", vessel.D(nu[:, 0]), nu))
+            sat, nu_dot = applied(vessel, allocator, tau_cmd, nu)
             x_dot = law.kinematics(sig["s1"], sig["y1"], sig["psi_f"], sig["kappa"],
                                    sig["s_dot"], nu)
             V1dot = ctrl.V1_rate(sig, x_dot, nu_dot, sig["s_dot"])

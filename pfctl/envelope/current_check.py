@@ -9,7 +9,7 @@ import numpy as np
 
 from .. import current as current_mod
 from .current_env import CurrentEnvelope, state_from_errors
-from .level import SAT_RTOL, _model
+from .level import _model, applied
 
 
 def _ball(rng, n, dim, boundary):
@@ -90,15 +90,7 @@ def recheck(env: CurrentEnvelope, design, vessel, path, law, allocator=None,
                 np.stack([sig["s1"] - s1, sig["y1"] - y1, sig["e"] - e])))))
             tau_cmd = sig["tau_cmd"]
             frac = np.max(np.abs(tau_cmd @ m.T_pinv.T) / m.f_max, axis=1)
-            if allocator is not None:
-                f = allocator.allocate_many(tau_cmd)
-                sat = allocator.saturated(f, rtol=SAT_RTOL)
-                tau = f @ allocator.thrusters.T.T
-            else:
-                sat = np.any(np.abs(tau_cmd) >= vessel.tau_max, axis=1)
-                tau = np.clip(tau_cmd, -vessel.tau_max, vessel.tau_max)
-            nu_dot = np.einsum("ij,nj->ni", vessel.Minv,
-                               tau - np.einsum("nij,nj->ni", vessel.D(nu[:, 0]), nu))
+            sat, nu_dot = applied(vessel, allocator, tau_cmd, nu)
             # true error rates: the law's kinematics with the true current (path frame)
             cs_t, cy_t = claw.frame(sig["psi_c"], V_c[:, 0], V_c[:, 1])
             x_dot = law.kinematics(sig["s1"], sig["y1"], sig["psi_f"], sig["kappa"],

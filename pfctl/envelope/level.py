@@ -115,6 +115,22 @@ class _Model:
     # (pfctl/envelope/extra.py: extra_force)
 
 
+
+def applied(vessel, allocator, tau_cmd: np.ndarray, nu: np.ndarray):
+    """``(saturated, nu_dot)`` of the design model driven by the force the allocation
+    delivers for the rows of ``tau_cmd`` (the plain clip to ``tau_max`` without an
+    allocator): the recheck's model of the plant, for both laws."""
+    if allocator is not None:
+        f = allocator.allocate_many(tau_cmd)
+        sat = allocator.saturated(f, rtol=SAT_RTOL)
+        tau = f @ allocator.thrusters.T.T
+    else:
+        sat = np.any(np.abs(tau_cmd) >= vessel.tau_max, axis=1)
+        tau = np.clip(tau_cmd, -vessel.tau_max, vessel.tau_max)
+    nu_dot = np.einsum("ij,nj->ni", vessel.Minv,
+                       tau - np.einsum("nij,nj->ni", vessel.D(nu[:, 0]), nu))
+    return sat, nu_dot
+
 def _model(design, vessel, law, allocator=None) -> _Model:
     p_min, p_max = design.p_range
     ctrl = Controller(law="feedforward", kin=law, vessel=vessel, W_ends=design.W_ends(),
