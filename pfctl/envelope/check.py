@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from . import current_check, current_env
-from .level import LAW_REASON, SAT_RTOL, Envelope, _model, applied, compute
+from .level import LAW_REASON, SAT_RTOL, Envelope, _model, applied, compute, recheck_verdict
 from .starts import state_from_errors
 from .states import built, from_spec, not_covered, start_inside
 
@@ -89,17 +89,7 @@ def recheck(env: Envelope, design, vessel, path, law, allocator=None, samples: i
             res["region_outside"] += int(np.sum((np.abs(y1) > m.R_y) | (np.abs(s1) > m.R_s)))
             res["wrapped"] += int(np.sum(np.abs(e + law.delta(y1)) >= np.pi))
     res["V1_relative_error"] = max(rel)
-    checks = dict(
-        thrust=res["saturated"] == 0 and res["thrust_max"] <= res["thrust_bound"] * (1 + 1e-9),
-        invariance=res["boundary_V1dot_max"] < 0,
-        decrease=res["interior_V1dot_max"] <= 1e-9,
-        speed_range=res["u_outside"] == 0, region=res["region_outside"] == 0,
-        heading_wrap=res["wrapped"] == 0,
-        states=res["errors_mismatch"] < 1e-6 * max(1.0, np.sqrt(2 * c))
-        and res["V1_relative_error"] < 1e-9)
-    res["checks"] = checks
-    res["ok"] = all(checks.values())
-    return res
+    return recheck_verdict(res, c, "V1")
 
 
 # ------------------------------------------------------------------ design for the envelope

@@ -9,7 +9,7 @@ import numpy as np
 
 from .. import current as current_mod
 from .current_env import CurrentEnvelope, state_from_errors
-from .level import _model, applied
+from .level import _model, applied, recheck_verdict
 
 
 def _ball(rng, n, dim, boundary):
@@ -118,17 +118,7 @@ def recheck(env: CurrentEnvelope, design, vessel, path, law, allocator=None,
             res["u_outside"] += int(np.sum((nu[:, 0] < ctrl.p_min) | (nu[:, 0] > ctrl.p_max)))
             res["region_outside"] += int(np.sum((np.abs(y1) > m.R_y) | (np.abs(s1) > m.R_s)))
             res["wrapped"] += int(np.sum(np.abs(sig["psi_f"]) >= np.pi))
-    checks = dict(
-        thrust=res["saturated"] == 0 and res["thrust_max"] <= res["thrust_bound"] * (1 + 1e-9),
-        invariance=res["boundary_V_T_dot_max"] < 0,
-        decrease=res["interior_V_T_dot_max"] <= 1e-9,
-        speed_range=res["u_outside"] == 0, region=res["region_outside"] == 0,
-        heading_wrap=res["wrapped"] == 0,
-        states=res["errors_mismatch"] < 1e-6 * max(1.0, np.sqrt(2 * c))
-        and res["V_T_relative_error"] < 1e-9)
-    res["checks"] = checks
-    res["ok"] = all(checks.values())
-    return res
+    return recheck_verdict(res, c, "V_T")
 
 
 def run_V_T(env: CurrentEnvelope, sim: dict) -> np.ndarray:

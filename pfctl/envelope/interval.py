@@ -279,13 +279,25 @@ def certify(m, c: float, kappa: float, n: int = 41, limit: float = 1.0,
     reaches ``limit`` is bisected in all three axes, up to ``max_depth`` times.
     Returns ``bound`` (nt,), ``certified`` (all below ``limit``), ``cells`` evaluated,
     ``left`` (cells at ``limit`` after the last bisection)."""
-    nt = len(m.f_max)
+    return branch_and_bound(
+        ((side, *_boxes(n, side)) for side in (-1.0, 1.0)),
+        lambda side, lo, hi: _totals(m, c, kappa, side, lo, hi),
+        lambda lo, hi: _d2(lo, hi) < 1.0, len(m.f_max), limit, max_depth, chunk)
+
+
+def branch_and_bound(boxes, totals, keep, nt: int, limit: float, max_depth: int,
+                     chunk: int) -> dict:
+    """The bisection loop of :func:`certify` (shared with the current law's five axes).
+
+    ``boxes``: ``(side, lo, hi)`` per branch of the heading lift; ``totals(side, lo, hi)``:
+    the ``(k, nt)`` enclosures of ``|f_i| / f_max_i`` on the boxes; ``keep(lo, hi)``: the
+    children that still meet the set. Every box whose enclosure reaches ``limit`` is split
+    into its ``2^d`` halves, up to ``max_depth`` times."""
     bound = np.zeros(nt)
     cells, left = 0, 0
-    for side in (-1.0, 1.0):
-        lo, hi = _boxes(n, side)
+    for side, lo, hi in boxes:
         for depth in range(max_depth + 1):
-            tot = np.concatenate([_totals(m, c, kappa, side, lo[i:i + chunk], hi[i:i + chunk])
+            tot = np.concatenate([totals(side, lo[i:i + chunk], hi[i:i + chunk])
                                   for i in range(0, len(lo), chunk)]) if len(lo) else \
                 np.zeros((0, nt))
             cells += len(lo)
@@ -295,18 +307,18 @@ def certify(m, c: float, kappa: float, n: int = 41, limit: float = 1.0,
                 left += int(bad.sum())
                 break
             bound = np.maximum(bound, tot[~bad].max(axis=0, initial=0.0))
-            lo, hi = _bisect_boxes(lo[bad], hi[bad])
-            keep = _d2(lo, hi) < 1.0
-            lo, hi = lo[keep], hi[keep]
+            lo, hi = split_boxes(lo[bad], hi[bad])
+            inside = keep(lo, hi)
+            lo, hi = lo[inside], hi[inside]
     return dict(bound=bound, certified=bool(left == 0 and np.all(bound < limit)),
                 cells=cells, left=left)
 
 
-def _bisect_boxes(lo, hi):
-    """Each box split into its 8 halves."""
+def split_boxes(lo, hi):
+    """Each box split into its ``2^d`` halves (``d`` = number of axes)."""
     mid = 0.5 * (lo + hi)
     out_lo, out_hi = [], []
-    for bits in np.ndindex(2, 2, 2):
+    for bits in np.ndindex(*(2,) * lo.shape[1]):
         bsel = np.array(bits, bool)
         out_lo.append(np.where(bsel, mid, lo))
         out_hi.append(np.where(bsel, hi, mid))

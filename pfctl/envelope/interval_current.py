@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import ad
-from .interval import Iv, _d2, _sinc, _up, assemble
+from .interval import Iv, _d2, _sinc, _up, assemble, branch_and_bound
 
 
 def _approach(kin, y1, rho, side):
@@ -103,34 +103,9 @@ def certify(m, claw, c: float, kappa: float, n: int, n_c: int, r_est: float,
             chunk: int = 20000) -> dict:
     """:func:`pfctl.envelope.interval.certify` on the five axes (bisection of the three
     ``xi`` axes and the two of ``c^``: 32 children)."""
-    nt = len(m.f_max)
-    bound, cells, left = np.zeros(nt), 0, 0
-    for side in (-1.0, 1.0):
-        lo, hi = _boxes(n, n_c, r_est, side)
-        for depth in range(max_depth + 1):
-            tot = np.concatenate([_totals(m, claw, c, kappa, side, lo[i:i + chunk],
-                                          hi[i:i + chunk], vdot_max)
-                                  for i in range(0, len(lo), chunk)]) if len(lo) else \
-                np.zeros((0, nt))
-            cells += len(lo)
-            bad = np.any(tot >= limit, axis=1)
-            if depth == max_depth or not bad.any():
-                bound = np.maximum(bound, tot.max(axis=0, initial=0.0))
-                left += int(bad.sum())
-                break
-            bound = np.maximum(bound, tot[~bad].max(axis=0, initial=0.0))
-            lo, hi = _split(lo[bad], hi[bad])
-            keep = (_d2(lo[:, :3], hi[:, :3]) < 1.0) & (_d2(lo[:, 3:], hi[:, 3:]) < r_est**2)
-            lo, hi = lo[keep], hi[keep]
-    return dict(bound=bound, certified=bool(left == 0 and np.all(bound < limit)),
-                cells=cells, left=left)
-
-
-def _split(lo, hi):
-    mid = 0.5 * (lo + hi)
-    out_lo, out_hi = [], []
-    for bits in np.ndindex(*(2,) * lo.shape[1]):
-        b = np.array(bits, bool)
-        out_lo.append(np.where(b, mid, lo))
-        out_hi.append(np.where(b, hi, mid))
-    return np.concatenate(out_lo), np.concatenate(out_hi)
+    return branch_and_bound(
+        ((side, *_boxes(n, n_c, r_est, side)) for side in (-1.0, 1.0)),
+        lambda side, lo, hi: _totals(m, claw, c, kappa, side, lo, hi, vdot_max),
+        lambda lo, hi: ((_d2(lo[:, :3], hi[:, :3]) < 1.0)
+                        & (_d2(lo[:, 3:], hi[:, 3:]) < r_est**2)),
+        len(m.f_max), limit, max_depth, chunk)

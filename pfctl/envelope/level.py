@@ -116,6 +116,25 @@ class _Model:
 
 
 
+
+def recheck_verdict(res: dict, c: float, V: str) -> dict:
+    """The named checks of a solver-free recheck (``res`` from either law's recheck, with
+    its Lyapunov function ``V`` = ``"V1"`` or ``"V_T"``: keys ``boundary_<V>dot_max``
+    or ``boundary_<V>_dot_max``, ``<V>_relative_error``), ``res["checks"]`` and
+    ``res["ok"]`` filled in."""
+    rate = {"V1": "V1dot", "V_T": "V_T_dot"}[V]
+    checks = dict(
+        thrust=res["saturated"] == 0 and res["thrust_max"] <= res["thrust_bound"] * (1 + 1e-9),
+        invariance=res[f"boundary_{rate}_max"] < 0,
+        decrease=res[f"interior_{rate}_max"] <= 1e-9,
+        speed_range=res["u_outside"] == 0, region=res["region_outside"] == 0,
+        heading_wrap=res["wrapped"] == 0,
+        states=res["errors_mismatch"] < 1e-6 * max(1.0, np.sqrt(2 * c))
+        and res[f"{V}_relative_error"] < 1e-9)
+    res["checks"] = checks
+    res["ok"] = all(checks.values())
+    return res
+
 def applied(vessel, allocator, tau_cmd: np.ndarray, nu: np.ndarray):
     """``(saturated, nu_dot)`` of the design model driven by the force the allocation
     delivers for the rows of ``tau_cmd`` (the plain clip to ``tau_max`` without an
