@@ -91,6 +91,24 @@ def pytest_collection_modifyitems(config, items):
 CIRCLE = REPO_ROOT / "configs" / "paper_circle.yaml"
 
 
+def run_edited_config(tmp_path, name: str, edit):
+    """Design, simulate and verify ``configs/<name>.yaml`` after ``edit(dict)``: ``({check
+    name: Check}, report, run dir)``."""
+    import yaml
+
+    from pfctl import workflows
+
+    d = yaml.safe_load((REPO_ROOT / "configs" / f"{name}.yaml").read_text())
+    edit(d)
+    cfg = tmp_path / f"{name}.yaml"
+    cfg.write_text(yaml.safe_dump(d))
+    run = tmp_path / name
+    workflows.run_design(cfg, run)
+    workflows.run_simulation(run, plot=False)
+    checks, report = workflows.run_verify(run)
+    return {c.name: c for c in checks}, report, run
+
+
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     return REPO_ROOT

@@ -5,13 +5,14 @@ Independent references written out here: Fossen's ``m2c`` (MSS / PythonVehicleSi
 ``gnc.m2c``, 3-DOF branch) for ``C(nu)``, and the truth plant's own ``coriolis``.
 """
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from pfctl import vessel
 from pfctl.io import hdf5
+
+from conftest import run_edited_config as _run
 
 
 def m2c_3dof(M, nu):
@@ -153,23 +154,6 @@ def test_peak_gain_closed_forms():
     assert g[0] == pytest.approx(np.trapezoid(np.abs(h), t), rel=1e-4)
     assert g[0] > 1 / w**2 * 1.2
     assert np.isinf(peak_gains(np.array([[0.01]]), np.array([[1.0]]), [[0]], row=0)[0])
-
-
-def _run(tmp_path, name, edit):
-    import yaml
-
-    from pfctl import workflows
-
-    root = Path(__file__).resolve().parents[1] / "configs"
-    d = yaml.safe_load((root / f"{name}.yaml").read_text())
-    edit(d)
-    cfg = tmp_path / f"{name}.yaml"
-    cfg.write_text(yaml.safe_dump(d))
-    run = tmp_path / name
-    workflows.run_design(cfg, run)
-    workflows.run_simulation(run, plot=False)
-    checks, report = workflows.run_verify(run)
-    return {c.name: c for c in checks}, report, run
 
 
 def _tail_max_y1(run):

@@ -12,15 +12,14 @@ not assumed.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
-import yaml
 
 from pfctl.design import lag, sampled
 from pfctl.io.yamlspec import spec_from_mapping
 from pfctl.simulate import build_loop
+
+from conftest import run_edited_config as _run
 
 pytestmark = pytest.mark.slow  # designs and end-to-end runs
 
@@ -148,21 +147,6 @@ def test_lag_mutation_is_caught(circle, tmax):
     bad = replace(design, W=design.W * 0.2, K=design.K * 0.2)
     worse = lag.recheck(bad, ves, T, kin, kappas)
     assert worse["abscissa_local"] > 0 or worse["margin_velocity"] <= 0
-
-
-def _run(tmp_path, name, edit):
-    from pfctl import workflows
-
-    root = Path(__file__).resolve().parents[1] / "configs"
-    d = yaml.safe_load((root / f"{name}.yaml").read_text())
-    edit(d)
-    cfg = tmp_path / f"{name}.yaml"
-    cfg.write_text(yaml.safe_dump(d))
-    run = tmp_path / name
-    workflows.run_design(cfg, run)
-    workflows.run_simulation(run, plot=False)
-    checks, report = workflows.run_verify(run)
-    return {c.name: c for c in checks}, report, run
 
 
 def test_one_second_lag_is_certified_and_a_long_one_refused(tmp_path, tmax):
