@@ -98,8 +98,31 @@ def test_branch_and_bound_at_and_above_the_level(pc):
     m, c, k = pc["m"], pc["c"], pc["kappa"]
     ok = IV.certify(m, c, k, 41, 1 - E.SAT_RTOL)
     assert ok["certified"] and np.all(ok["bound"] < 1 - E.SAT_RTOL)
-    assert not IV.certify(m, 2 * c, k, 41, 1 - E.SAT_RTOL)["certified"]
+    # twice the level: sampled points of the set where the law's bound is at or above the
+    # limit, so no sound enclosure proves it at any depth; one round of bisection (the
+    # loop's split, keep and final pass) still refuses it, its bound above every sample.
+    # (Not at the default depth 3: there ~700 000 cells stay at the limit, 17 s CPU.)
+    two_samples = _sampled_bound(m, pc["law"], 2 * c, k)
+    assert two_samples.max() >= 1 - E.SAT_RTOL
+    two = IV.certify(m, 2 * c, k, 41, 1 - E.SAT_RTOL, max_depth=1)
+    assert not two["certified"] and two["left"] > 0
+    assert np.all(two["bound"] >= two_samples)
     assert not IV.certify(m, c, k, 41, 1 - E.SAT_RTOL, max_depth=0)["certified"]
     # the proven bound dominates the sampled maximum of the controller's own command
     env_bound = ok["bound"].max()
     assert env_bound >= 0.885
+    assert np.all(ok["bound"] >= _sampled_bound(m, pc["law"], c, k))
+
+
+def _sampled_bound(m, law, c, kappa, n=100_000, seed=7):
+    """``max (|f0_i| + rho beta_i) / f_max_i`` (thrust_bound_at, the law's own split) over
+    uniform points of ``S_c`` in the grid's coordinates ``xi`` (``|xi| < 1``; a lower bound
+    of the sup that certify encloses)."""
+    xi = np.random.default_rng(seed).uniform(-1, 1, (n, 3))
+    d2 = np.sum(xi**2, axis=1)
+    xi, d2 = xi[d2 < 1], d2[d2 < 1]
+    r = np.sqrt(2 * c)
+    A0, beta = E.thrust_bound_at(m, r * xi[:, 0], r * xi[:, 1],
+                                 np.sqrt(law.gamma) * r * xi[:, 2], kappa)
+    rho = np.sqrt(c * (1 - d2) / m.ctrl.mu)[:, None]
+    return ((A0 + rho * beta) / m.f_max).max(axis=0)
