@@ -23,9 +23,10 @@ Paths and specs
 
 Runs and files
     run_dir             ``tmp_path / "run"``, not created (a place for ``--out``).
-    circle_design       Module-scoped: a real design of paper_circle.yaml, solved once per
-                        test module that uses it. Returns the run directory holding
-                        ``design.h5``; treat it as read-only (copy it with ``copy_run``).
+    circle_design       Session-scoped: a real design of paper_circle.yaml (``pfctl
+                        design``'s workflow), solved once per session. Returns the run
+                        directory holding ``design.h5``; treat it as read-only (copy it with
+                        ``copy_run``): seven modules share it.
     copy_run            ``copy_run(src_dir, name="run") -> Path``: copy a run directory into
                         this test's tmp_path.
     snapshot            ``snapshot(directory) -> {relative path: sha256}`` of every file
@@ -241,14 +242,17 @@ def run_dir(tmp_path) -> Path:
     return tmp_path / "run"
 
 
-@pytest.fixture(scope="module")
-def circle_design(tmp_path_factory) -> Path:
+@pytest.fixture(scope="session")
+def circle_design(tmp_path_factory):
     from pfctl import workflows
 
     out = tmp_path_factory.mktemp("circle_design")
     workflows.run_design(CIRCLE, out)
     assert (out / "design.h5").is_file()
-    return out
+    before = _snapshot(out)
+    yield out
+    # shared by the whole session: a test that wrote into it would leak into the others
+    assert _snapshot(out) == before, "a test wrote into the shared circle_design run"
 
 
 @pytest.fixture(scope="module")
