@@ -102,7 +102,11 @@ def test_current_beyond_current_max_is_not_certified(make_spec, base, design):
 
 
 def test_estimate_mutation_is_caught(make_spec, base, design):
-    spec = make_spec(base)
+    d = copy.deepcopy(base)
+    # the estimate and the recorded signals are under test, not the envelope (its level
+    # search was two thirds of the time; tests/test_envelope_current.py)
+    d.setdefault("verify", {})["envelope"] = False
+    spec = make_spec(d)
     traj = simulate(spec, design)
     data = dict(traj.data)
     # verify re-derives Vc_hat from the observer states in xc (s, q_hat, V_hat): the
@@ -235,6 +239,9 @@ def test_truth_plant_is_bounded_by_the_residual_after_the_bias_estimate(make_spe
         d["simulation"]["plant"] = {"model": "truth", "M_scale": [1.15, 0.85, 1.2],
                                     "D_scale": [0.8, 1.2, 0.9],
                                     "current": {"speed": 0.4, "direction_deg": 200.0}}
+        # The residual level is under test, not the envelope (tests/test_envelope_current.py):
+        # its level search, once per observer setting, was three quarters of the time.
+        d.setdefault("verify", {})["envelope"] = False
         traj, checks, status = run_and_verify(make_spec(d), design)
         c = checks["V_T along trajectory (current law)"]
         out[on] = (status, c, traj)
