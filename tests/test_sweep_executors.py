@@ -27,7 +27,9 @@ def _free_port() -> int:
 
 @pytest.fixture
 def dask_cluster(tmp_path):
-    """A real ``dask scheduler`` and ``dask worker`` on loopback, shut down afterwards."""
+    """A real ``dask scheduler`` and ``dask worker`` on loopback, shut down afterwards (the
+    worker without a nanny: one process less to start and to stop, nothing here restarts
+    workers)."""
     dask = Path(sys.executable).parent / "dask"
     port = _free_port()
     addr = f"tcp://127.0.0.1:{port}"
@@ -44,7 +46,7 @@ def dask_cluster(tmp_path):
                     break
             time.sleep(0.1)
         procs.append(subprocess.Popen(
-            [str(dask), "worker", addr, "--nworkers", "1", "--nthreads", "1",
+            [str(dask), "worker", addr, "--nworkers", "1", "--nthreads", "1", "--no-nanny",
              "--host", "127.0.0.1", "--no-dashboard", "--local-directory",
              str(tmp_path / "worker")], stdout=logs[1], stderr=subprocess.STDOUT, env=env))
         from distributed import Client
@@ -73,11 +75,15 @@ base: base.yaml
 set:
   simulation.t_final: 60.0
   simulation.plant.model: truth
+  verify.envelope: false
 grid:
   guidance.K2: [0.03, 0.05]
   simulation.plant.D_scale[1]: [0.8, 1.2]
 batch_size: 1
 """
+    # verify.envelope off: its level search, once per design in each of the two studies,
+    # was 60 % of the CPU time; what travels through Dask (specs, designs, rows) is the
+    # same, and the envelope's sweep columns are tested in tests/test_sweep_tasks.py
     p = study_file(tmp_path, text)
     local = sweep.run_study(p, tmp_path / "local", workers=2)
     remote = sweep.run_study(p, tmp_path / "dask", scheduler=dask_cluster)

@@ -38,9 +38,10 @@ CONFIG = ROOT / "configs" / "uncertain_inertia.yaml"
 
 
 @pytest.fixture(scope="module")
-def uncertain():
-    spec, text = load_spec(CONFIG)
-    return spec, text, synthesize(spec)
+def uncertain(config_design):
+    """The session's design of the config (test_export and test_kernel solve it too)."""
+    spec, d = config_design("uncertain_inertia")
+    return spec, load_spec(CONFIG)[1], d
 
 
 def _box_samples(ves, p_range, n, seed=0):
