@@ -92,19 +92,49 @@ def pytest_collection_modifyitems(config, items):
 CIRCLE = REPO_ROOT / "configs" / "paper_circle.yaml"
 
 
+_RUN_ONLY = ("plant", "t_final", "output_rate", "rtol", "atol")
+"""``simulation`` keys that ``pfctl design`` does not read (the plant the run simulates, its
+horizon, output rate and integrator tolerances): edits of these alone reuse a design."""
+
+_EDITED_DESIGNS: dict = {}
+"""Design-relevant spec JSON -> the Design ``pfctl design`` made for it (this session)."""
+
+
+def _design_key(spec) -> str:
+    import json
+
+    d = spec.model_dump(mode="json")
+    d["simulation"] = {k: v for k, v in d["simulation"].items() if k not in _RUN_ONLY}
+    return json.dumps(d, sort_keys=True)
+
+
 def run_edited_config(tmp_path, name: str, edit):
     """Design, simulate and verify ``configs/<name>.yaml`` after ``edit(dict)``: ``({check
-    name: Check}, report, run dir)``."""
+    name: Check}, report, run dir)``.
+
+    The design is ``pfctl design``'s (workflows.run_design), solved once per session for
+    each design-relevant content: a spec that differs from an earlier one only in
+    ``simulation.{plant, t_final, output_rate, rtol, atol}`` gets that design, written
+    with its own spec text (as ``pfctl design`` would write it)."""
     import yaml
 
     from pfctl import workflows
+    from pfctl.io import hdf5
+    from pfctl.io.yamlspec import load_spec
 
     d = yaml.safe_load((REPO_ROOT / "configs" / f"{name}.yaml").read_text())
     edit(d)
     cfg = tmp_path / f"{name}.yaml"
     cfg.write_text(yaml.safe_dump(d))
     run = tmp_path / name
-    workflows.run_design(cfg, run)
+    spec, text = load_spec(cfg)
+    key = _design_key(spec)
+    if key in _EDITED_DESIGNS:
+        run.mkdir(parents=True, exist_ok=True)
+        hdf5.write_design(run / "design.h5", _EDITED_DESIGNS[key], text)
+    else:
+        workflows.run_design(cfg, run)
+        _EDITED_DESIGNS[key] = hdf5.read_design(run / "design.h5")[0]
     workflows.run_simulation(run, plot=False)
     checks, report = workflows.run_verify(run)
     return {c.name: c for c in checks}, report, run

@@ -29,9 +29,10 @@ RUNNER = CliRunner()
 
 
 @pytest.fixture(scope="module")
-def circle(tmp_path_factory):
-    run = tmp_path_factory.mktemp("circle")
-    workflows.run_design(ROOT / "configs" / "paper_circle.yaml", run)
+def circle(tmp_path_factory, circle_design):
+    """The session's ``pfctl design`` of paper_circle, copied and simulated."""
+    run = tmp_path_factory.mktemp("circle") / "run"
+    shutil.copytree(circle_design, run)
     workflows.run_simulation(run, plot=False)
     return run
 
@@ -193,6 +194,9 @@ def test_design_with_swapped_spec_fails(circle, tmp_path):
     d = yaml.safe_load((ROOT / "configs" / "paper_circle.yaml").read_text())
     d["path"]["radius"] = 200.0
     d["guidance"]["K2"] = 0.05
+    # without the envelope: its proof at the stored level, for the other law, was 3/4 of
+    # the time, and the checks under test are the two below
+    d.setdefault("verify", {})["envelope"] = False
     text = yaml.safe_dump(d)
     swapped_spec_design(circle / "design.h5", run / "design.h5", text)
     traj = read_sim(circle / "sim.h5")
