@@ -108,10 +108,13 @@ def test_interrupted_study_resumes_without_loss_or_duplicates(tmp_path, pfctl_ex
     """SIGKILL part-way; the rerun does only what is missing, and its table is
     byte-identical to the table of an uninterrupted run (a chunk is stored whole or not
     at all, and a lost chunk is re-run with the same scenarios)."""
+    # verify.envelope off: its level search (in each of the three processes' design) and
+    # its recheck were half of the time; resuming is the same without those columns
     p = study_file(tmp_path, """
 base: base.yaml
 set:
   simulation.t_final: 150.0
+  verify.envelope: false
 grid:
   simulation.initial.y: [-60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0, 80.0]
 batch_size: 2
