@@ -27,9 +27,7 @@ def _free_port() -> int:
 
 @pytest.fixture
 def dask_cluster(tmp_path):
-    """A real ``dask scheduler`` and ``dask worker`` on loopback, shut down afterwards (the
-    worker without a nanny: one process less to start and to stop, nothing here restarts
-    workers)."""
+    """A real ``dask scheduler`` and ``dask worker`` on loopback, shut down afterwards."""
     dask = Path(sys.executable).parent / "dask"
     port = _free_port()
     addr = f"tcp://127.0.0.1:{port}"
@@ -46,7 +44,7 @@ def dask_cluster(tmp_path):
                     break
             time.sleep(0.1)
         procs.append(subprocess.Popen(
-            [str(dask), "worker", addr, "--nworkers", "1", "--nthreads", "1", "--no-nanny",
+            [str(dask), "worker", addr, "--nworkers", "1", "--nthreads", "1",
              "--host", "127.0.0.1", "--no-dashboard", "--local-directory",
              str(tmp_path / "worker")], stdout=logs[1], stderr=subprocess.STDOUT, env=env))
         from distributed import Client
