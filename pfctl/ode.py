@@ -6,9 +6,14 @@ functions), longer than the whole simulation, and its per-step overhead is as la
 the right-hand side of this 10-state loop. The method and the step control are the
 textbook ones (Dormand and Prince 1980; Hairer, Norsett and Wanner, *Solving ODEs I*,
 sec. II.4: error norm, step-size controller, initial step), checked against scipy's RK45
-in the tests. Output samples come from the cubic Hermite interpolant of each step (error
-O(h^4), well inside the step tolerance at the output rates used); events are located on it
-by bisection. Stiff problems (the paper's literal gains) still go to scipy's LSODA/Radau.
+in the tests. Output samples come from the method's own continuous extension of order 4
+(Dormand and Prince 1986; Hairer et al., sec. II.6; the coefficients of scipy's RK45),
+built from the step's seven stages, so a sample is as accurate as the step; events are
+located on it by bisection. (Until 2026-12 the samples came from the cubic Hermite
+interpolant of the step's ends, error O(h^4) with a large constant: on sweep_mc's 1 s
+steps it put sway-velocity samples 1e3 tolerances off the solution, and verify's Simpson
+check rightly failed 2 of 1e5 runs; docs/theory.md sec. 6.11.) Stiff problems (the
+paper's literal gains) still go to scipy's LSODA/Radau.
 """
 
 from __future__ import annotations
@@ -47,14 +52,27 @@ class OdeResult:
     message: str
 
 
-def _hermite(t0, y0, f0, t1, y1, f1, t):
-    h = t1 - t0
-    s = (t - t0) / h
-    h00 = (1 + 2 * s) * (1 - s) ** 2
-    h10 = s * (1 - s) ** 2
-    h01 = s * s * (3 - 2 * s)
-    h11 = s * s * (s - 1)
-    return h00 * y0 + h * h10 * f0 + h01 * y1 + h * h11 * f1
+_P = np.array([
+    [1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
+    [0.0, 0.0, 0.0, 0.0],
+    [0.0, 131558114200 / 32700410799, -68118460800 / 10900136933,
+     87487479700 / 32700410799],
+    [0.0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
+    [0.0, 127303824393 / 49829197408, -318862633887 / 49829197408,
+     701980252875 / 199316789632],
+    [0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
+    [0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423]])
+"""The continuous extension of order 4: on a step ``(t0, h)`` with stages ``K`` (7, n),
+``y(t0 + theta h) = y0 + h sum_i K_i sum_j P_ij theta^(j+1)``; the rows sum to the
+weights ``_B`` (and 0 for the seventh stage), so ``theta = 1`` gives the step's end."""
+
+
+def _dense(y0, h, K, theta):
+    """The continuous extension at ``theta = (t - t0)/h`` in [0, 1] (scalar, or (m, 1) for
+    m samples); ``y0`` (n,), ``K`` (7, n) the step's stages."""
+    th = np.asarray(theta, float)
+    Q = _P.T @ K  # (4, n): the coefficients of theta, theta^2, theta^3, theta^4
+    return y0 + h * (th * (Q[0] + th * (Q[1] + th * (Q[2] + th * Q[3]))))
 
 
 def _norm(x):
@@ -147,7 +165,7 @@ def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1
                 lo, hi = t, t_new
                 for _ in range(50):
                     mid = 0.5 * (lo + hi)
-                    if g(mid, _hermite(t, y, f, t_new, y_new, f_new, mid)) >= 0:
+                    if g(mid, _dense(y, h, k, (mid - t) / h)) >= 0:
                         lo = mid
                     else:
                         hi = mid
@@ -160,7 +178,7 @@ def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1
             k_new += 1
         if k_new > k_out:  # the samples of this step, all at once
             te = t_eval[k_out:k_new]
-            ys = _hermite(t, y, f, t_new, y_new, f_new, te[:, None])
+            ys = _dense(y, h, k, (te[:, None] - t) / h)
             ys[te >= t_new] = y_new
             out_t.extend(te)
             out_y.extend(ys)
@@ -200,15 +218,12 @@ def _norm_rows(x):
     return np.sqrt(np.mean(x * x, axis=-1))
 
 
-def _hermite_rows(t0, y0, f0, t1, y1, f1, t):
-    """:func:`_hermite` for each row's step; ``t0, t1, t`` (k,), states (k, n)."""
-    h = (t1 - t0)[:, None]
-    s = ((t - t0) / (t1 - t0))[:, None]
-    h00 = (1 + 2 * s) * (1 - s) ** 2
-    h10 = s * (1 - s) ** 2
-    h01 = s * s * (3 - 2 * s)
-    h11 = s * s * (s - 1)
-    return h00 * y0 + h * h10 * f0 + h01 * y1 + h * h11 * f1
+def _dense_rows(t0, y0, h, K, t):
+    """:func:`_dense` for each row's step: ``t0, h, t`` (k,), ``y0`` (k, n), ``K`` (7, k,
+    n) the rows' stages."""
+    th = ((t - t0) / h)[:, None]
+    Q = np.einsum("sj,skn->jkn", _P, K)  # (4, k, n)
+    return y0 + h[:, None] * (th * (Q[0] + th * (Q[1] + th * (Q[2] + th * Q[3]))))
 
 
 _B_ARR = np.asarray(_B, float)
@@ -225,7 +240,7 @@ def dopri5_rows(rhs, events, Y0, t_eval, rtol=1e-6, atol=1e-8, max_steps=1_000_0
     fires where a column goes from >= 0 to < 0. Each row follows :func:`dopri5` exactly:
     same tableau, initial step (Hairer et al., sec. II.4), error norm, step-size control,
     retreat by 4 on a non-finite state (failing below 1e-9 s), events by bisection on the
-    cubic Hermite interpolant, and output sampling, each with its own time and step; rows
+    continuous extension, and output sampling, each with its own time and step; rows
     that are done are masked out. So a row's result equals the one-at-a-time result to
     round-off, with the same number of steps, and the cost of each numpy call is spread
     over the rows.
@@ -319,7 +334,7 @@ def dopri5_rows(rhs, events, Y0, t_eval, rtol=1e-6, atol=1e-8, max_steps=1_000_0
             ja = np.flatnonzero(acc)
             if ja.size:
                 rows = active[ja]
-                t_old, y_old, f_old = ta[ja], ya[ja], fa[ja]
+                t_old, y_old = ta[ja], ya[ja]
                 hn, yn, fn, enj = ha[ja], y_new[ja], f_new[ja], en[ja]
                 tn = t_old + hn
                 nsteps[rows] += 1
@@ -334,8 +349,8 @@ def dopri5_rows(rhs, events, Y0, t_eval, rtol=1e-6, atol=1e-8, max_steps=1_000_0
                         rr = ev[hit[ev, e]]
                         if rr.size:
                             roots[rr, e] = _event_root_rows(
-                                events, rows[rr], e, t_old[rr], y_old[rr], f_old[rr],
-                                tn[rr], yn[rr], fn[rr])
+                                events, rows[rr], e, t_old[rr], y_old[rr], hn[rr],
+                                Ka[:, ja[rr]], tn[rr])
                     first = np.argmin(roots[ev], axis=1)
                     for jr, e in zip(ev, first):
                         status[rows[jr]], which[rows[jr]] = EVENT, e
@@ -348,8 +363,7 @@ def dopri5_rows(rhs, events, Y0, t_eval, rtol=1e-6, atol=1e-8, max_steps=1_000_0
                     jm = np.flatnonzero(cnt > m)
                     idx = k_out[rows[jm]] + m
                     te = t_eval[idx]
-                    yi = _hermite_rows(t_old[jm], y_old[jm], f_old[jm], tn[jm], yn[jm],
-                                       fn[jm], te)
+                    yi = _dense_rows(t_old[jm], y_old[jm], hn[jm], Ka[:, ja[jm]], te)
                     at_end = te >= tn[jm]
                     yi[at_end] = yn[jm][at_end]
                     Y[rows[jm], idx] = yi
@@ -371,12 +385,13 @@ def dopri5_rows(rhs, events, Y0, t_eval, rtol=1e-6, atol=1e-8, max_steps=1_000_0
     return out, wall
 
 
-def _event_root_rows(events, rows, e, t0, y0, f0, t1, y1, f1, iterations: int = 50):
-    """Bisection for the downward zero of event ``e`` on each row's interpolant."""
+def _event_root_rows(events, rows, e, t0, y0, h, K, t1, iterations: int = 50):
+    """Bisection for the downward zero of event ``e`` on each row's continuous extension
+    (:func:`_dense_rows`)."""
     lo, hi = t0.copy(), t1.copy()
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
-        gm = events(rows, _hermite_rows(t0, y0, f0, t1, y1, f1, mid))[:, e]
+        gm = events(rows, _dense_rows(t0, y0, h, K, mid))[:, e]
         up = gm >= 0
         lo = np.where(up, mid, lo)
         hi = np.where(up, hi, mid)

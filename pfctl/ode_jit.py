@@ -4,7 +4,8 @@ For each row (scenario) the loop of :func:`pfctl.ode.dopri5_rows`, in the same s
 order: same tableau, initial step (Hairer et al., sec. II.4), RMS error norm, step-size
 control, retreat by 4 on a non-finite state (failing below 1e-9 s), the step and underflow
 budgets, terminal events (those of :meth:`pfctl.closedloop.ClosedLoop.events`) by 50
-bisections on the cubic Hermite interpolant, and output samples from it; the right-hand
+bisections on the method's continuous extension (:func:`pfctl.ode._dense`), and output
+samples from it; the right-hand
 side is the compiled kernel :func:`pfctl.kernel_jit.rhs_into`. Rows are integrated one
 after the other, so a row's result does not depend on the batch it is in (tested
 bitwise). Only :func:`pfctl.simulate.simulate_many` with ``compiled=True`` (the sweep)
@@ -18,6 +19,7 @@ from math import isfinite, sqrt
 
 import numpy as np
 
+from . import ode as _ode
 from .kernel_jit import (
     N_STATES,
     available,
@@ -33,16 +35,21 @@ RUNNING, DONE, EVENT, FAILED = 0, 1, 2, 3
 """Row status codes (those of :func:`pfctl.ode.dopri5_rows`)."""
 FAIL_STEPS, FAIL_UNDERFLOW, FAIL_NONFINITE = 1, 2, 3
 
+_P = _ode._P.copy()
+"""The continuous extension's coefficients (:data:`pfctl.ode._P`)."""
+
+
 @jit
-def _hermite_into(t0, y0, f0, t1, y1, f1, t, out):
-    h = t1 - t0
-    s = (t - t0) / (t1 - t0)
-    h00 = (1 + 2 * s) * (1 - s) ** 2
-    h10 = s * (1 - s) ** 2
-    h01 = s * s * (3 - 2 * s)
-    h11 = s * s * (s - 1)
+def _dense_into(y0, h, K, theta, out):
+    """:func:`pfctl.ode._dense` at one ``theta`` into ``out``."""
     for i in range(y0.size):
-        out[i] = h00 * y0[i] + h * h10 * f0[i] + h01 * y1[i] + h * h11 * f1[i]
+        q0 = q1 = q2 = q3 = 0.0
+        for s in range(7):
+            q0 += _P[s, 0] * K[s, i]
+            q1 += _P[s, 1] * K[s, i]
+            q2 += _P[s, 2] * K[s, i]
+            q3 += _P[s, 3] * K[s, i]
+        out[i] = y0[i] + h * (theta * (q0 + theta * (q1 + theta * (q2 + theta * q3))))
 
 
 @jit
@@ -171,7 +178,7 @@ def _row(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y0, t_eval, rtol, at
                 lo, hi = t, tn
                 for _ in range(50):
                     mid = 0.5 * (lo + hi)
-                    _hermite_into(t, y, f, tn, y_new, f_new, mid, yi)
+                    _dense_into(y, ha, K, (mid - t) / ha, yi)
                     events_into(path, sc, yi, gm)
                     if gm[e] >= 0:
                         lo = mid
@@ -188,7 +195,7 @@ def _row(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y0, t_eval, rtol, at
             if te >= tn:
                 Y[idx] = y_new
             else:
-                _hermite_into(t, y, f, tn, y_new, f_new, te, Y[idx])
+                _dense_into(y, ha, K, (te - t) / ha, Y[idx])
         if k_new > k_out:
             k_out = k_new
         if status == RUNNING:

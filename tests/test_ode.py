@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from pfctl.ode import dopri5
+from pfctl.ode import _B, _P, dopri5
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,3 +46,33 @@ def test_closed_loop_agrees_with_scipy_rk45():
     np.testing.assert_allclose(t1, t2)
     np.testing.assert_allclose(X1[:, :2], X2[:, :2], atol=1e-3)  # positions [m]
     np.testing.assert_allclose(X1[:, 3:6], X2[:, 3:6], atol=1e-5)
+
+
+def _one_step_reference(f, y0, h, t):
+    """scipy's RK45 (an independent implementation of the same method and of its
+    continuous extension) over one accepted step ``(0, h)``, sampled at ``t``."""
+    ref = solve_ivp(f, (0, h), y0, method="RK45", first_step=h, rtol=1e-1, atol=1e-1,
+                    dense_output=True)
+    assert ref.t.size == 2  # one step, accepted
+    return ref.sol(t).T
+
+
+def test_samples_inside_a_step_are_the_continuous_extension():
+    # One long step of a nonlinear problem: the samples inside it must be the method's
+    # order-4 continuous extension (scipy's RK45.dense_output), to round-off. The cubic
+    # Hermite interpolant of the step's ends (used until 2026-12) differs by 5e-4 here.
+    f = lambda t, y: np.array([y[1], -np.sin(y[0]) - 0.3 * y[1]])  # noqa: E731
+    h, y0 = 0.8, np.array([1.2, -0.4])
+    t = np.linspace(0.0, h, 9)
+    ref = _one_step_reference(f, y0, h, t)
+    r = dopri5(f, (0, h), y0, t, rtol=1e-1, atol=1e-1, first_step=h)
+    assert r.nsteps == 1
+    np.testing.assert_allclose(r.y, ref, rtol=0, atol=1e-14)
+    # dopri5_rows and the compiled engine follow dopri5 (tests/test_batch.py,
+    # tests/test_kernel_jit.py), so their samples are this extension too.
+
+
+def test_continuous_extension_ends_at_the_step_end():
+    # theta = 1 gives the 5th-order solution: the rows of P sum to the weights b (and 0
+    # for the seventh, FSAL stage); theta = 0 the step's start.
+    np.testing.assert_allclose(_P.sum(axis=1), np.append(_B, 0.0), rtol=0, atol=1e-15)

@@ -137,10 +137,56 @@ def recompute_signals(loop, sim: dict, replay: dict | None = None
     return dict(rec, t=t), Check(name, PASS if ok else FAIL, margin, where, summary, detail)
 
 
+def y1_crossings(t, y1, y1_dot) -> np.ndarray:
+    """True for the sample intervals (n - 1) on which ``y1`` may pass through zero although
+    both ends have the same sign: the cubic Hermite interpolant of the samples and their
+    exact rates ``y1_dot`` (the run's own, :func:`y1_rate`) has a sign change on the
+    interval, or touches zero there. A run that approaches the path can cross it twice
+    between two 2 Hz samples (sweep_mc, 1 in ~3e4 runs: ``y1`` from -4.5e-5 m at 214.0 s
+    through +5.3e-5 m back to -4.3e-4 m at 214.5 s); the end signs alone miss that kink.
+    The interpolant's error is fourth order in the step; its extrema are the roots of its
+    derivative (a quadratic), so the test is exact for the cubic."""
+    t, y, m = (np.asarray(a, float) for a in (t, y1, y1_dot))
+    h = np.diff(t)
+    y0, y1e, m0, m1 = y[:-1], y[1:], m[:-1] * h, m[1:] * h
+    # p(x) = a x^3 + b x^2 + c x + d on x in [0, 1] (Hermite basis in power form)
+    a = 2 * y0 + m0 - 2 * y1e + m1
+    b = -3 * y0 - 2 * m0 + 3 * y1e - m1
+    c, d = m0, y0
+    lo, hi = np.minimum(y0, y1e), np.maximum(y0, y1e)
+    # roots of p'(x) = 3a x^2 + 2b x + c
+    qa, qb = 3 * a, 2 * b
+    with np.errstate(all="ignore"):
+        disc = qb * qb - 4 * qa * c
+        sq = np.sqrt(np.maximum(disc, 0.0))
+        lin = np.abs(qa) <= 1e-12 * (np.abs(qb) + np.abs(c) + 1e-300)
+        roots = (np.where(lin, -c / qb, (-qb - sq) / (2 * qa)),
+                 np.where(lin, np.nan, (-qb + sq) / (2 * qa)))
+    for x in roots:
+        ok = (disc >= 0) & np.isfinite(x) & (x > 0) & (x < 1)
+        px = ((a * x + b) * x + c) * x + d
+        lo = np.where(ok, np.minimum(lo, px), lo)
+        hi = np.where(ok, np.maximum(hi, px), hi)
+    return (lo <= 0.0) & (hi >= 0.0)
+
+
+def y1_rate(rec: dict, F: np.ndarray, ix_s: int) -> np.ndarray:
+    """The exact ``y1_dot = -kappa s_dot s1 - sin(psi_c) x_dot + cos(psi_c) y_dot`` [m/s]
+    at the samples, from the loop's derivative ``F`` (rows of states: ``eta_dot`` first,
+    the applied ``s_dot`` at column ``ix_s``) and the recorded errors, path heading and
+    curvature (:meth:`pfctl.closedloop.ClosedLoop.error_rates`' second row)."""
+    e = np.asarray(rec["errors"], float)
+    psi_c, kappa = np.asarray(rec["path_heading"], float), np.asarray(rec["kappa"], float)
+    return (-kappa * F[:, ix_s] * e[:, 0] - np.sin(psi_c) * F[:, 0]
+            + np.cos(psi_c) * F[:, 1])
+
+
 def kinks(rec: dict, curvature_jumps: np.ndarray, path=None, f_max=None,
-          lagged: bool = False) -> np.ndarray:
+          lagged: bool = False, y1_dot=None) -> np.ndarray:
     """True for the sample intervals (n - 1) over which the right-hand side is not smooth:
-    ``y1`` changes sign (``delta`` has ``|y1|`` in it), a thruster reaches or leaves its
+    ``y1`` changes sign (``delta`` has ``|y1|`` in it; with ``y1_dot`` [m/s] at the
+    samples, also a double crossing between two samples of one sign,
+    :func:`y1_crossings`), a thruster reaches or leaves its
     limit (any thruster: the box-constrained allocation changes its active set while the
     run stays saturated; ``f_max`` [N], else the ``saturated`` flag only) or, when the
     thrusters lag (``lagged``), its commanded thrust changes sign (the commanded shaft
@@ -149,6 +195,8 @@ def kinks(rec: dict, curvature_jumps: np.ndarray, path=None, f_max=None,
     y1 = np.asarray(rec["errors"])[:, 1]
     sat = np.asarray(rec["saturated"], bool)
     out = (np.sign(y1[1:]) != np.sign(y1[:-1])) | (sat[1:] != sat[:-1])
+    if y1_dot is not None:
+        out |= y1_crossings(rec["t"], y1, y1_dot)
     f_cmd = rec.get("thrust_cmd")
     if f_max is not None and f_cmd is not None and np.size(f_cmd):
         f_cmd = np.asarray(f_cmd, float)
@@ -189,7 +237,7 @@ def simpson_defect(t, X, F):
 
 
 def check_solution(loop, t, X, rtol: float, atol: float, kink: np.ndarray,
-                   window: float = 0.0) -> Check:
+                   window: float = 0.0, F=None) -> Check:
     """The recorded states solve the closed loop between samples (docs/theory.md sec.
     6.11): over every pair of intervals, ``X_k+1 - X_k-1`` against Simpson's rule on the
     loop's derivative ``F(X)`` at the three samples (one evaluation of the loop per
@@ -201,13 +249,15 @@ def check_solution(loop, t, X, rtol: float, atol: float, kink: np.ndarray,
     kink times the longer of the pair's length and the window,
     ``2 max(H, window) max |F_j+1 - F_j|``, plus ``2 max(H, window)^2`` times the largest
     jump of ``nu_dot`` (for the states it integrates into), is allowed on top; at most
-    :data:`KINK_FRACTION` of the intervals may hold a kink."""
+    :data:`KINK_FRACTION` of the intervals may hold a kink. ``F``: the loop's derivative
+    at ``X`` if the caller has it (``loop.rhs(X)``)."""
     name = "closed-loop solution"
     t = np.asarray(t, float)
     if len(t) < 3:
         return Check(name, FAIL, None, "-", f"too few samples ({len(t)}) to check", {})
     with np.errstate(all="ignore"):
-        F = loop.rhs(X)
+        if F is None:
+            F = loop.rhs(X)
         r, trunc = simpson_defect(t, X, F)
     H = (t[2:] - t[:-2])[:, None]
     scale = atol + rtol * np.maximum(np.maximum(np.abs(X[:-2]), np.abs(X[1:-1])),

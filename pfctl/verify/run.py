@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..build import build
+from ..closedloop import IX_S
 from ..guidance import KinematicLaw
 from .checks import Check, Status
 from .design_spec import check_design_spec
@@ -34,6 +35,7 @@ from .recompute import (
     recompute_signals,
     replay_sampled,
     state_rows,
+    y1_rate,
 )
 from .sampling import check_derivative_sampled, check_sampling
 
@@ -143,10 +145,11 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
     if replay is not None:  # the rhs jumps at every hold piece: replayed, not Simpson
         checks.append(check_replay(sim["t"], X, replay["defect"], rtol, atol))
     else:
-        checks.append(check_solution(loop, sim["t"], X, rtol, atol,
-                                     kinks(sim, _curvature_jumps(sim), model.path, f_max,
-                                           loop.n_thrust_states > 0),
-                                     window))
+        with np.errstate(all="ignore"):
+            F = loop.rhs(X)
+        kink = kinks(sim, _curvature_jumps(sim), model.path, f_max,
+                     loop.n_thrust_states > 0, y1_dot=y1_rate(sim, F, IX_S))
+        checks.append(check_solution(loop, sim["t"], X, rtol, atol, kink, window, F=F))
     d = mismatch_vectors(spec, sim, design.p_range)
     attrs["d_vectors"] = d
     attrs["model_mismatch"] = mismatch_samples(spec, sim, design.P, design.p_range, d)
