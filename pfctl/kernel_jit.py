@@ -5,8 +5,8 @@ tens of ms of Python per scenario. The physical cost is far lower (one rhs evalu
 ~480 floating-point operations), so the sweep's integration runs as one compiled
 function (:func:`pfctl.ode_jit.dopri5_rows`): for each row (scenario) the Dormand-Prince
 5(4) loop of :func:`pfctl.ode.dopri5_rows` (same tableau, initial step, error norm, step control,
-retreat on a non-finite state, terminal events by bisection on the cubic Hermite
-interpolant, output samples from it), on the right-hand side of :mod:`pfctl.kernel`
+retreat on a non-finite state, terminal events by bisection on the method's continuous
+extension, output samples from it), on the right-hand side of :mod:`pfctl.kernel`
 written again in the same expressions. A row's result does not depend on the batch.
 
 Contract (:func:`uncovered`): :mod:`pfctl.kernel`'s contract (laws

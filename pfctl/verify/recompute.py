@@ -29,10 +29,10 @@ magnitude on the run (round-off of the same arithmetic, batch or single run: 1e-
 SOLUTION_FACTOR = 1e3
 """Allowed defect of a pair of sample intervals, in units of the integrator's error norm
 (``atol + rtol |X|``, the scale a step's local error is held to), beyond Simpson's own
-error: a step's local error plus the output interpolation's. The cubic Hermite output
-errs by ``h^4/384 |X^(5)|``, which shrinks like ``rtol^(4/5)``, not like ``rtol``:
-measured at most 24 on the shipped runs (rtol 1e-6) and 181 on the sweep_mc subset
-(rtol 1e-8), docs/theory.md sec. 6.11. A 1 m edit of one position gives ~3e3."""
+error: a step's local error plus the output interpolation's (the method's continuous
+extension, :func:`pfctl.ode._dense`): measured at most 1.93 on the shipped runs (rtol
+1e-6) and 26 on sweep_mc's truth-plant runs (rtol 1e-8), docs/theory.md sec. 6.11. A 1 m
+edit of one position gives ~3e3."""
 KINK_FRACTION = 0.05
 """At most this fraction of the intervals may hold a kink of the right-hand side."""
 
@@ -162,11 +162,11 @@ def y1_crossings(t, y1, y1_dot) -> np.ndarray:
         lin = np.abs(qa) <= 1e-12 * (np.abs(qb) + np.abs(c) + 1e-300)
         roots = (np.where(lin, -c / qb, (-qb - sq) / (2 * qa)),
                  np.where(lin, np.nan, (-qb + sq) / (2 * qa)))
-    for x in roots:
-        ok = (disc >= 0) & np.isfinite(x) & (x > 0) & (x < 1)
-        px = ((a * x + b) * x + c) * x + d
-        lo = np.where(ok, np.minimum(lo, px), lo)
-        hi = np.where(ok, np.maximum(hi, px), hi)
+        for x in roots:
+            ok = (disc >= 0) & np.isfinite(x) & (x > 0) & (x < 1)
+            px = ((a * x + b) * x + c) * x + d
+            lo = np.where(ok, np.minimum(lo, px), lo)
+            hi = np.where(ok, np.maximum(hi, px), hi)
     return (lo <= 0.0) & (hi >= 0.0)
 
 
