@@ -293,15 +293,17 @@ def test_high_output_rate_passes_derivative_check(tmp_path, rate):
 
 def test_derivative_window_is_what_fixes_d14(circle):
     """Mutation: without the integrator-step window around kinks (no statistics in the
-    attributes) the 50 Hz run fails again, as it did."""
+    attributes) the 100 Hz run fails again, as it did. (At 50 Hz it no longer does: since
+    the samples are the continuous extension, not the cubic Hermite of the step ends, the
+    samples inside the step across the kink err by 9.8e-3 there, inside the 2e-2 limit;
+    at 100 Hz by 7.4e-2.)"""
     from pfctl.design.synthesis import synthesize  # noqa: F401 (the design is reused)
     from pfctl.simulate import simulate
     from pfctl.verify.lyapunov import check_derivative
 
     spec, d, _ = workflows.load_run_design(circle)
-    sim = spec.simulation.model_copy(update={"output_rate": 50.0})
-    spec50 = spec.model_copy(update={"simulation": sim})
-    tr = simulate(spec50, d)
+    sim = spec.simulation.model_copy(update={"output_rate": 100.0})
+    tr = simulate(spec.model_copy(update={"simulation": sim}), d)
     assert check_derivative(tr.data, 2e-2, tr.attrs).status == "pass"
     assert check_derivative(tr.data, 2e-2, {}).status == "fail"
 
