@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import time
-from math import isfinite
 from typing import NamedTuple
 
 import numpy as np
@@ -24,11 +23,12 @@ import numpy as np
 from . import paths as paths_mod
 from . import vessel as vessel_mod
 from .allocation import Allocator
-from .closedloop import IX_NU, IX_S, ClosedLoop
+from .closedloop import ClosedLoop
 from .control import Controller
-from .guidance import KinematicLaw, path_errors
-from .kernel import covers, make_path_errors, make_rhs
-from .ode import dopri5, dopri5_rows
+from .guidance import KinematicLaw
+from .kernel import covers, make_rhs
+from .ode import dopri5, dopri5_rows, dopri5_scalar
+from .simevents import budget_event, events, events_lists, limits_at_start  # noqa: F401
 from .spec import Spec
 from .trajectory import (  # noqa: F401
     EVENT_NAMES,
@@ -126,75 +126,11 @@ def build_loop(spec: Spec, design) -> ClosedLoop:
                       current_turn=sim.plant.current.turn_rate)
 
 
-def _events(loop: ClosedLoop, spec: Spec):
-    """Terminal events of a run, on one state each, in floats (:mod:`pfctl.kernel`'s path
-    errors); a non-finite state is evaluated by the array expressions, which give NaN."""
-    sim = spec.simulation
-    errors = make_path_errors(loop.path)
-    length = loop.vessel.length
-
-    def cross_track(t, X):
-        x, y, psi = X[:3].tolist()
-        s = float(X[IX_S])
-        if isfinite(x + y + psi + s):
-            return sim.max_cross_track - abs(errors(x, y, psi, s)[1])
-        _, y1, *_ = path_errors(X[:3], s, loop.path)
-        return sim.max_cross_track - abs(float(y1))
-
-    def speed(t, X):
-        u, v, r = X[IX_NU].tolist()
-        if isfinite(u + v + r):
-            return sim.max_speed - max(abs(u), abs(v), abs(r * length))
-        return sim.max_speed - float(np.max(np.abs(X[IX_NU] * [1, 1, length])))
-
-    def finite(t, X):
-        return 1.0 if all(map(isfinite, X.tolist())) else -1.0
-
-    evs = [cross_track, speed, finite]
-    if not loop.path.closed:
-        def path_end(t, X):
-            return loop.path.length - X[IX_S] - 1e-6
-        evs.append(path_end)
-    for e in evs:
-        e.terminal = True
-        e.direction = -1
-    return evs
-
-
 def pick_method(spec: Spec) -> str:
     m = spec.simulation.method
     if m != "auto":
         return m
     return "DOPRI5" if spec.simulation.law != "paper" else "LSODA"
-
-
-def _budget_event(counter: list, limit: int):
-    """A terminal event for scipy's solve_ivp that fires once ``counter[0]`` (right-hand
-    side evaluations) exceeds ``limit``: ``+1`` before, then ``t_cut - t`` with ``t_cut``
-    between the last two accepted steps, so that the solver's root finder stops the run
-    cleanly inside the step where the budget ran out (and keeps the samples so far)."""
-    state = {"t_prev": 0.0, "t_cut": None}
-
-    def budget(t, X):
-        if state["t_cut"] is None:
-            if counter[0] <= limit:
-                state["t_prev"] = t
-                return 1.0
-            state["t_cut"] = 0.5 * (state["t_prev"] + t)
-        return state["t_cut"] - t
-
-    budget.terminal = True
-    budget.direction = -1
-    return budget
-
-
-def limits_at_start(evs, X0) -> str | None:
-    """The message of the first terminal limit (|y1|, |nu|, finiteness) the initial state
-    already violates, else None: events fire on a crossing only (issue 17, D05)."""
-    for name, e in zip(EVENT_NAMES[:3], evs[:3]):
-        if not e(0.0, X0) >= 0:
-            return name
-    return None
 
 
 def _t_eval(sim) -> np.ndarray:
@@ -225,7 +161,7 @@ def integrate(loop: ClosedLoop, spec: Spec, rhs=None) -> Integration:
     loop, X0 = start(loop, spec)
     t_eval = _t_eval(sim)
     method = pick_method(spec)
-    evs = _events(loop, spec)
+    evs = events(loop, spec)
     stats0 = dict(method=method, njev=0, nlu=0, wall_time=0.0, rtol=sim.rtol, atol=sim.atol,
                   t_end=0.0, rhs=RhsKind.KERNEL if rhs is None and covers(loop)
                   else RhsKind.REFERENCE)
@@ -244,7 +180,12 @@ def integrate(loop: ClosedLoop, spec: Spec, rhs=None) -> Integration:
     t0 = time.perf_counter()
     budget_hit = False
     with np.errstate(all="ignore"):
-        if method == "DOPRI5":
+        if method == "DOPRI5" and kind is RhsKind.KERNEL and hasattr(fun, "lists"):
+            # the kernel on float lists: the integrator's arithmetic in floats too
+            sol = dopri5_scalar(fun.lists, (0.0, t_eval[-1]), X0, t_eval, rtol=sim.rtol,
+                                atol=sim.atol, events=events_lists(loop, spec),
+                                max_steps=MAX_STEPS, max_seconds=MAX_SECONDS)
+        elif method == "DOPRI5":
             sol = dopri5(fun, (0.0, t_eval[-1]), X0, t_eval, rtol=sim.rtol,
                          atol=sim.atol, events=evs, max_steps=MAX_STEPS,
                          max_seconds=MAX_SECONDS)
@@ -264,7 +205,7 @@ def integrate(loop: ClosedLoop, spec: Spec, rhs=None) -> Integration:
             kw = {"min_step": MIN_STEP} if method == "LSODA" else {}
             sol = solve_ivp(fun, (0.0, t_eval[-1]), X0, method=method, t_eval=t_eval,
                             rtol=sim.rtol, atol=sim.atol,
-                            events=[*evs, _budget_event(calls, MAX_RHS_CALLS)],
+                            events=[*evs, budget_event(calls, MAX_RHS_CALLS)],
                             dense_output=False, **kw)
             budget_hit = len(sol.t_events[-1]) > 0
             sol.t_events = sol.t_events[:-1]
@@ -491,7 +432,7 @@ def integrate_sampled(loop: ClosedLoop, spec: Spec) -> SampledIntegration:
     loop, X = start(loop, spec)
     t_eval = _t_eval(sim)
     t_last = float(t_eval[-1])
-    evs = _events(loop, spec)
+    evs = events(loop, spec)
     n_samples = int(np.floor(t_last / T + 1e-9)) + 1
     cmds: list = []
     out_t: list = []
