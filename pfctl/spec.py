@@ -382,46 +382,6 @@ class EnvelopeDesign(_Frozen):
         return self
 
 
-class DesignSpec(_Frozen):
-    parameter: ParameterRange
-    objective: Literal["feasible", "max_decay", "input_bound"] = "max_decay"
-    """``feasible``: decay >= decay_rate; ``max_decay``: largest decay rate under the
-    input bound (bisection); ``input_bound``: decay_rate with the smallest input bound."""
-    decay_rate: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)] = 0.005
-    """Required decay rate alpha [1/s] for ``feasible`` and ``input_bound``."""
-    max_decay_upper: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 2.0
-    """Upper end of the bisection for ``max_decay`` [1/s]."""
-    bisection_tol: Annotated[float, Field(ge=1e-6, le=1, allow_inf_nan=False)] = 1e-4
-    """Absolute tolerance of the bisection on alpha [1/s]; at least 1e-6 (the LMI margins
-    resolve alpha no finer; it bounds the bisection to log2(upper/tol) <= 27 solves)."""
-    input_bound: InputBound = InputBound()
-    mu: Annotated[float, Field(ge=1e-4, le=1e8, allow_inf_nan=False)] = 1.0
-    """Weight of the velocity error in V1 = V + mu z^T P z [m^2] (P is normalized so that
-    z^T P z <= 1 on the velocity-error box); 1 is the paper."""
-    kz: KzSpec = KzSpec()
-    R_y: Length = 1000.0
-    """Cross-track region of C.1 [m]: W <= -b1 |x|^2 holds for |y1| <= R_y."""
-    R_s: Length = 100.0
-    """Along-track region [m] used for the bound on delta_dot in b3."""
-    margin: Annotated[float, Field(gt=0, le=0.1, allow_inf_nan=False)] = 1e-6
-    """Required strictness of each LMI after the SI recheck [-] (normalized eigenvalue)."""
-    envelope: EnvelopeDesign | None = None
-    """Design for the certified envelope (picks ``guidance.eps``, ``gamma``); none: the
-    guidance as given."""
-    current_max: Annotated[float, Field(gt=0, le=1.5, allow_inf_nan=False)] = 0.5
-    """Largest ocean current the ``feedforward_current`` law is certified for, ``r0``
-    [m/s]; its estimate is smoothly saturated to ``|V_c| < r1 = 1.2 r0`` (docs/theory.md
-    sec. 9.4). Must stay below the water speed ``u_d / 1.2`` (the crab angle)."""
-    current_rate_max: Annotated[float, Field(ge=0, le=0.1, allow_inf_nan=False)] = 0.0
-    """Bound on the current's rate ``|V_c'|`` [m/s^2] for which verify reports the ultimate
-    bound of the ``feedforward_current`` law (sec. 9.6); 0: constant currents only."""
-    observer: ObserverSpec = Field(default_factory=lambda: ObserverSpec())
-    """The current observer of the ``feedforward_current`` law."""
-    bias_observer: BiasObserverSpec = Field(default_factory=lambda: BiasObserverSpec())
-    """The force-bias observer (integral action of the velocity loop) of the
-    ``feedforward_current`` law (docs/theory.md sec. 9.11)."""
-
-
 class ObserverSpec(_Frozen):
     """Current observer ``q_hat' = R(psi)[u, v] + V_hat + k1 (q - q_hat)``,
     ``V_hat' = k2 (q - q_hat)`` with ``k1 = 2 zeta w``, ``k2 = w^2`` (docs/theory.md
@@ -452,7 +412,44 @@ class BiasObserverSpec(_Frozen):
     ``tau_max`` [-]; the estimate the law uses is saturated smoothly below 1.2x this."""
 
 
-DesignSpec.model_rebuild()
+class DesignSpec(_Frozen):
+    parameter: ParameterRange
+    objective: Literal["feasible", "max_decay", "input_bound"] = "max_decay"
+    """``feasible``: decay >= decay_rate; ``max_decay``: largest decay rate under the
+    input bound (bisection); ``input_bound``: decay_rate with the smallest input bound."""
+    decay_rate: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)] = 0.005
+    """Required decay rate alpha [1/s] for ``feasible`` and ``input_bound``."""
+    max_decay_upper: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 2.0
+    """Upper end of the bisection for ``max_decay`` [1/s]."""
+    bisection_tol: Annotated[float, Field(ge=1e-6, le=1, allow_inf_nan=False)] = 1e-4
+    """Absolute tolerance of the bisection on alpha [1/s]; at least 1e-6 (the LMI margins
+    resolve alpha no finer; it bounds the bisection to log2(upper/tol) <= 27 solves)."""
+    input_bound: InputBound = Field(default_factory=InputBound)
+    mu: Annotated[float, Field(ge=1e-4, le=1e8, allow_inf_nan=False)] = 1.0
+    """Weight of the velocity error in V1 = V + mu z^T P z [m^2] (P is normalized so that
+    z^T P z <= 1 on the velocity-error box); 1 is the paper."""
+    kz: KzSpec = Field(default_factory=KzSpec)
+    R_y: Length = 1000.0
+    """Cross-track region of C.1 [m]: W <= -b1 |x|^2 holds for |y1| <= R_y."""
+    R_s: Length = 100.0
+    """Along-track region [m] used for the bound on delta_dot in b3."""
+    margin: Annotated[float, Field(gt=0, le=0.1, allow_inf_nan=False)] = 1e-6
+    """Required strictness of each LMI after the SI recheck [-] (normalized eigenvalue)."""
+    envelope: EnvelopeDesign | None = None
+    """Design for the certified envelope (picks ``guidance.eps``, ``gamma``); none: the
+    guidance as given."""
+    current_max: Annotated[float, Field(gt=0, le=1.5, allow_inf_nan=False)] = 0.5
+    """Largest ocean current the ``feedforward_current`` law is certified for, ``r0``
+    [m/s]; its estimate is smoothly saturated to ``|V_c| < r1 = 1.2 r0`` (docs/theory.md
+    sec. 9.4). Must stay below the water speed ``u_d / 1.2`` (the crab angle)."""
+    current_rate_max: Annotated[float, Field(ge=0, le=0.1, allow_inf_nan=False)] = 0.0
+    """Bound on the current's rate ``|V_c'|`` [m/s^2] for which verify reports the ultimate
+    bound of the ``feedforward_current`` law (sec. 9.6); 0: constant currents only."""
+    observer: ObserverSpec = Field(default_factory=ObserverSpec)
+    """The current observer of the ``feedforward_current`` law."""
+    bias_observer: BiasObserverSpec = Field(default_factory=BiasObserverSpec)
+    """The force-bias observer (integral action of the velocity loop) of the
+    ``feedforward_current`` law (docs/theory.md sec. 9.11)."""
 
 
 class VerifySpec(_Frozen):
@@ -486,12 +483,12 @@ class VerifySpec(_Frozen):
 class Spec(_Frozen):
     """A whole study."""
 
-    vessel: VesselSpec = VesselSpec()
+    vessel: VesselSpec = Field(default_factory=VesselSpec)
     path: PathSpec
     guidance: GuidanceSpec
     design: DesignSpec
-    simulation: SimulationSpec = SimulationSpec()
-    verify: VerifySpec = VerifySpec()
+    simulation: SimulationSpec = Field(default_factory=SimulationSpec)
+    verify: VerifySpec = Field(default_factory=VerifySpec)
 
     @model_validator(mode="after")
     def _consistent(self):

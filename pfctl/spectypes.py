@@ -39,7 +39,7 @@ class StrictModel(BaseModel):
     command's start, issue 16)."""
 
     model_config = ConfigDict(
-        extra="forbid", frozen=True, strict=True, allow_inf_nan=False,
+        extra="forbid", frozen=True, strict=True, allow_inf_nan=False, defer_build=True,
     )
 
 
