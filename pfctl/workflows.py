@@ -18,7 +18,21 @@ from .io import hdf5
 from .io.rundirs import RESULTS, default_run_dir  # noqa: F401 - re-exported
 from .io.rundirs import check_writable as _check_writable
 from .io.rundirs import latest_run as _latest_run
-from .io.yamlspec import load_spec, parse_spec_text
+
+
+def load_spec(config):
+    """:func:`pfctl.io.yamlspec.load_spec` (PyYAML and the spec's validation load only
+    where a YAML text is parsed; a run directory's spec is read back validated)."""
+    from .io.yamlspec import load_spec as load
+
+    return load(config)
+
+
+def parse_spec_text(text: str, source: str | None = None):
+    """:func:`pfctl.io.yamlspec.parse_spec_text`, imported when first needed."""
+    from .io.yamlspec import parse_spec_text as parse
+
+    return parse(text, source)
 
 
 def run_design(config, out=None) -> dict:
@@ -114,9 +128,14 @@ def load_run_design(run_dir: Path):
     """Read ``design.h5`` and its embedded spec; check they belong together."""
     from .build import build
 
+    from . import specstore
+
     path = run_dir / "design.h5"
-    d, text = hdf5.read_design(path)
-    spec = parse_spec_text(text, source=f"{path} (embedded spec)")
+    d, text, stored = hdf5.read_design_spec(path)
+    try:  # the spec design validated, stored with its text (pfctl.specstore)
+        spec = specstore.loads(stored, text)
+    except specstore.StaleSpec:  # absent, or of other code: validate the text
+        spec = parse_spec_text(text, source=f"{path} (embedded spec)")
     ves = build(spec).vessel
     expected = ves.vertices(spec.design.parameter.min, spec.design.parameter.max)
     if (d.vertices.shape != expected.shape or not np.allclose(d.vertices, expected)

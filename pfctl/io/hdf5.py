@@ -410,19 +410,53 @@ def _require_attrs(path, group: str, attrs: dict, numbers=(), strings=(), vector
 
 
 # --------------------------------------------------------------------------- design
-def write_design(target, design, spec_text: str) -> None:
+def write_design(target, design, spec_text: str, spec=None) -> None:
+    """Write ``design.h5``: the design, the spec's YAML text and its validated form
+    (:mod:`pfctl.specstore`, read back by :func:`read_design_spec` without validating
+    again). ``spec``: the spec validated from ``spec_text``; validated here if not given."""
     datasets = {k: getattr(design, k) for k in DESIGN_DATASETS}
     for k in ("M_vertices", "B_vertices"):
         if getattr(design, k) is not None:
             datasets[k] = getattr(design, k)
     datasets.update(design.certificate)
-    attrs = dict(design.attrs)
+    attrs = {k: v for k, v in design.attrs.items() if k not in STORED_SPEC_ATTRS}
     attrs.update(spec_yaml=spec_text, spec_sha256=sha256_text(spec_text))
+    stored = _stored_spec(spec_text, spec)
+    if stored is not None:
+        attrs.update(spec_validated=stored, spec_validated_sha256=sha256_text(stored))
     write_group(target, "design", DESIGN_FORMAT, datasets, attrs)
+
+
+STORED_SPEC_ATTRS = ("spec_validated", "spec_validated_sha256")
+"""Attributes of ``/design`` that hold the validated spec (:mod:`pfctl.specstore`)."""
+
+
+def _stored_spec(text: str, spec) -> str | None:
+    from .. import specstore
+
+    if spec is None:
+        from .yamlspec import parse_spec_text
+
+        try:
+            spec = parse_spec_text(text)
+        except InputError:  # not valid on its own: nothing stored, readers validate
+            return None
+    try:
+        return specstore.dumps(spec, text)
+    except TypeError:
+        return None
 
 
 def read_design(path):
     """Returns ``(Design, spec_text)``; checks the embedded spec hash."""
+    d, text, _ = read_design_spec(path)
+    return d, text
+
+
+def read_design_spec(path):
+    """Returns ``(Design, spec_text, stored)``: :func:`read_design` and the stored
+    validated spec (a string for :func:`pfctl.specstore.loads`, None when absent or when
+    it does not match its sha256)."""
     from ..design.synthesis import Design
 
     data, attrs = read_group(path, "design", DESIGN_FORMAT, DESIGN_DATASETS, "design")
@@ -455,10 +489,17 @@ def read_design(path):
                    numbers=("alpha", "b1", "b2", "b3", "mu", "R_y", "R_s", "kappa_max"),
                    strings=("region",))
     fields = {k: data[k] for k in DESIGN_DATASETS}
-    keep = {k: v for k, v in attrs.items() if k not in ("spec_yaml",)}
+    keep = {k: v for k, v in attrs.items() if k not in ("spec_yaml", *STORED_SPEC_ATTRS)}
     certificate = {k: data[k] for k in DESIGN_CERTIFICATE if k in data}
+    stored = attrs.get("spec_validated")
+    try:
+        if not (isinstance(stored, str)
+                and attrs.get("spec_validated_sha256") == sha256_text(stored)):
+            stored = None
+    except UnicodeEncodeError:
+        stored = None
     return Design(**fields, attrs=keep, M_vertices=data.get("M_vertices"),
-                  B_vertices=data.get("B_vertices"), certificate=certificate), text
+                  B_vertices=data.get("B_vertices"), certificate=certificate), text, stored
 
 
 # --------------------------------------------------------------------------- sim

@@ -1,0 +1,81 @@
+"""pfctl.specstore: the validated spec stored in design.h5 reads back as the same spec, and
+is used only when it belongs to its text and to this code (else the text is validated)."""
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from pfctl import specstore
+from pfctl.io import hdf5
+from pfctl.io.yamlspec import load_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = sorted(p.name for p in (ROOT / "configs").glob("*.yaml")
+                 if not p.name.startswith("sweep"))
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_round_trip_is_the_validated_spec(name):
+    sp, text = load_spec(ROOT / "configs" / name)
+    back = specstore.loads(specstore.dumps(sp, text), text)
+    assert back == sp and repr(back) == repr(sp)
+    assert back.model_dump() == sp.model_dump()
+    assert back.model_dump(exclude_unset=True) == sp.model_dump(exclude_unset=True)
+    assert type(back.path) is type(sp.path)
+
+
+def test_stale_or_damaged_forms_are_refused(monkeypatch):
+    sp, text = load_spec(ROOT / "configs" / "paper_circle.yaml")
+    s = specstore.dumps(sp, text)
+    for stored, other in ((s, text + "\n# edited"), (s[:-5], text), (None, text),
+                          (s[len(specstore.PREFIX):], text),
+                          (s.replace('"m":"CirclePath"', '"m":"os.system"'), text),
+                          (s.replace('"radius"', '"radios"'), text)):
+        with pytest.raises(specstore.StaleSpec):
+            specstore.loads(stored, other)
+    monkeypatch.setattr(specstore, "_FINGERPRINT", ["other code"])
+    with pytest.raises(specstore.StaleSpec, match="version"):
+        specstore.loads(s, text)
+
+
+def _design(tmp_path):
+    from pfctl.workflows import run_design
+
+    run = tmp_path / "run"
+    run_design(ROOT / "configs" / "paper_circle.yaml", run)
+    return run
+
+
+@pytest.mark.slow
+def test_run_directory_reads_the_stored_spec_or_validates(tmp_path, monkeypatch):
+    from pfctl import workflows
+
+    run = _design(tmp_path)
+    d, text, stored = hdf5.read_design_spec(run / "design.h5")
+    assert stored is not None and "spec_validated" not in d.attrs
+    spec, _, _ = workflows.load_run_design(run)
+    assert spec == load_spec(ROOT / "configs" / "paper_circle.yaml")[0]
+    calls = []
+    real = workflows.parse_spec_text
+    monkeypatch.setattr(workflows, "parse_spec_text",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    workflows.load_run_design(run)
+    assert calls == []  # read back, not validated again
+    # a stored form that does not match its sha256 (resealed): ignored, the text validated
+    with h5py.File(run / "design.h5", "r+") as f:
+        g = f["design"]
+        g.attrs["spec_validated"] = g.attrs["spec_validated"].replace("300.0", "350.0")
+    hdf5.seal_file(run / "design.h5")
+    assert hdf5.read_design_spec(run / "design.h5")[2] is None
+    spec2, _, _ = workflows.load_run_design(run)
+    assert calls == [1] and spec2.path.radius == 300.0
+    # a design.h5 of before the stored form: the text validated, as before
+    with h5py.File(run / "design.h5", "r+") as f:
+        for k in hdf5.STORED_SPEC_ATTRS:
+            del f["design"].attrs[k]
+    hdf5.seal_file(run / "design.h5")
+    spec3, d3, _ = workflows.load_run_design(run)
+    assert spec3 == spec and calls == [1, 1]
+    np.testing.assert_array_equal(d3.P, d.P)
