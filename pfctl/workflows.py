@@ -126,9 +126,8 @@ def design_summary(d, target) -> dict:
 
 def load_run_design(run_dir: Path):
     """Read ``design.h5`` and its embedded spec; check they belong together."""
-    from .build import build
-
     from . import specstore
+    from .build import build
 
     path = run_dir / "design.h5"
     d, text, stored = hdf5.read_design_spec(path)
