@@ -14,9 +14,15 @@ MYPY_CORE := $(wildcard pfctl/spec.py pfctl/spectypes.py pfctl/simspec.py pfctl/
 	pfctl/current.py pfctl/design pfctl/verify pfctl/envelope pfctl/gnc.py \
 	pfctl/closedloop.py pfctl/kernel.py pfctl/ode.py pfctl/trajectory.py)
 
-.PHONY: install demo test test-fast lint bench sweep fuzz clean
+.PHONY: install bytecode demo test test-fast lint bench sweep fuzz clean
 
-install: $(STAMP)
+install: $(STAMP) bytecode
+
+# pfctl's own bytecode, as a wheel install has it: an editable install has none, and where
+# PYTHONDONTWRITEBYTECODE is set every command would compile pfctl's modules again
+# (~70 ms of each `pfctl simulate`, issue 16). Cheap when up to date.
+bytecode: $(STAMP)
+	$(BIN)/python -m compileall -q pfctl
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)

@@ -111,7 +111,8 @@ class Allocator:
     f_max: np.ndarray = field(init=False, repr=False)
     A: np.ndarray = field(init=False, repr=False)
     """Scaled least-squares matrix (3 + n, n): ``[Wt T diag(f_max); sqrt(lambda) I]``."""
-    sets: _ActiveSets | None = field(init=False, repr=False)
+    _sets: list = field(init=False, repr=False, compare=False)
+    """Memo of :attr:`sets` (empty until first used)."""
 
     def __post_init__(self):
         T = self.thrusters.T
@@ -122,9 +123,17 @@ class Allocator:
         object.__setattr__(self, "T_pinv", np.linalg.pinv(T))
         object.__setattr__(self, "f_max", fmax)
         object.__setattr__(self, "A", A)
-        n = T.shape[1]
-        object.__setattr__(self, "sets",
-                           _active_sets(A, n) if n <= MAX_ENUM_THRUSTERS else None)
+        object.__setattr__(self, "_sets", [])
+
+    @property
+    def sets(self) -> _ActiveSets | None:
+        """The active-set maps of :attr:`A` (None above :data:`MAX_ENUM_THRUSTERS`),
+        computed when a limit first binds, not when the allocator is built: a run that
+        never saturates does not pay the 3^n pseudo-inverses (~20 ms, issue 16)."""
+        if not self._sets:
+            n = self.thrusters.T.shape[1]
+            self._sets.append(_active_sets(self.A, n) if n <= MAX_ENUM_THRUSTERS else None)
+        return self._sets[0]
 
     def allocate_bvls(self, tau: np.ndarray) -> np.ndarray:
         """The reference: scipy's BVLS on the box problem, one row ``tau`` (3,) -> (n,) [N]."""

@@ -37,17 +37,20 @@ from __future__ import annotations
 import copy
 import dataclasses
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import current as current_mod
-from .allocation import Allocator
-from .baseline import BaselineController
 from .control import Controller
 from .gnc import coriolis
 from .guidance import heading_branch, path_errors
 from .paths import Path
 from .vessel import TruthPlant, Vessel
+
+if TYPE_CHECKING:  # the current law, the allocator and the baseline load where they are used
+    from . import current as current_mod
+    from .allocation import Allocator
+    from .baseline import BaselineController
 
 IX_ETA = slice(0, 3)
 IX_NU = slice(3, 6)
@@ -308,6 +311,8 @@ class ClosedLoop:
         eta_dot = self.kinematics(eta, nu, cur)
         k0 = self.rows.k0  # None before started(): the wrapped heading error
         if self.baseline is None and self.current_law is not None:
+            from . import current as current_mod
+
             ob = X[:, self.ix_obs]
             sig = current_mod.command(self.controller, self.current_law, eta, nu, s,
                                       ob[:, :2], ob[:, 2:4], self.path, grad=False, k0=k0,
@@ -445,6 +450,8 @@ class ClosedLoop:
             return nan, nan.copy()
         ctrl = self.controller
         if self.current_law is not None:
+            from . import current as current_mod
+
             law = self.current_law
             return (current_mod.V1(ctrl, law, sig),
                     current_mod.V1_along(ctrl, law, sig, self.error_rates(sig),
@@ -459,6 +466,8 @@ class ClosedLoop:
         ``Vc`` (the true current), ``V_T = V1 + beta W_o + beta_b W_b`` [m^2] and its exact
         rate ``V_T_dot`` [m^2/s] (docs/theory.md secs. 9.5, 9.11; ``W_b`` with the nominal
         model's bias ``f = 0``)."""
+        from . import current as current_mod
+
         law = self.current_law
         ob = X[:, self.ix_obs]
         rate = sig["state_dot"][:, 1:]

@@ -22,7 +22,6 @@ import numpy as np
 
 from . import paths as paths_mod
 from . import vessel as vessel_mod
-from .allocation import Allocator
 from .closedloop import ClosedLoop
 from .control import Controller
 from .guidance import KinematicLaw
@@ -107,6 +106,8 @@ def build_loop(spec: Spec, design) -> ClosedLoop:
     alloc = None
     tc = None
     if sim.allocation and ves.thrusters is not None:
+        from .allocation import Allocator
+
         alloc = Allocator(ves.thrusters, ves.tau_max)
         if np.any(ves.thrusters.time_constant > 0):
             tc = ves.thrusters.time_constant
