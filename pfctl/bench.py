@@ -221,7 +221,7 @@ def benchmark(n: int = 16, study=None) -> dict:
     return out
 
 
-def _process(cmd, cwd=None) -> tuple[float, float]:
+def _process(cmd, cwd=None, env=None) -> tuple[float, float]:
     """Median wall and CPU time [s] of a whole process over :data:`REPEAT` runs."""
     import resource
 
@@ -229,7 +229,7 @@ def _process(cmd, cwd=None) -> tuple[float, float]:
     for _ in range(REPEAT):
         r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, cwd=cwd, stdout=subprocess.DEVNULL)
+        subprocess.run(cmd, check=True, cwd=cwd, stdout=subprocess.DEVNULL, env=env)
         walls.append(time.perf_counter() - t0)
         r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpus.append(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime)
@@ -378,12 +378,18 @@ def main() -> None:
         exe = [sys.executable, "-m", "pfctl"]
         subprocess.run(exe + ["-q", "design", str(CIRCLE), "--out", str(run)], check=True)
         floor = _process([sys.executable, "-c", "import numpy, h5py"])
+        import os
+
+        floor1 = _process([sys.executable, "-c", "import numpy, h5py"],
+                          env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
         design_p = _process(exe + ["-q", "design", str(CIRCLE), "--out", str(run)])
         sim_p = _process(exe + ["-q", "simulate", str(run), "--no-plot"])
         help_p = _process(exe + ["--help"])
     print(_bytecode_note())
     print(f"process floor `python -c 'import numpy, h5py'`: {floor[0]:.3f} s wall, "
-          f"{floor[1]:.3f} s CPU (median of {REPEAT})")
+          f"{floor[1]:.3f} s CPU (median of {REPEAT}); with OPENBLAS_NUM_THREADS=1 (as pfctl "
+          f"runs numpy): {floor1[0]:.3f} s wall, {floor1[1]:.3f} s CPU (the floor's thread "
+          "pool start is CPU on both cores, so its wall is below its CPU on an idle machine)")
     for name, (w, c) in (("pfctl design paper_circle", design_p),
                          ("pfctl simulate --no-plot", sim_p), ("pfctl --help", help_p)):
         print(f"process `{name}`: {w:.3f} s wall = {w / floor[0]:.2f}x floor, {c:.3f} s "

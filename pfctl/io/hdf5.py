@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..errors import DiskFullError, InputError
+from ..errors import DiskFullError, InputError, PfctlError
 from ..trajectory import CURRENT_SIGNALS, SAMPLE_SIGNALS, SIGNALS, Trajectory
 
 DESIGN_FORMAT = "pfctl-design/1"
@@ -439,7 +439,7 @@ def _stored_spec(text: str, spec) -> str | None:
 
         try:
             spec = parse_spec_text(text)
-        except InputError:  # not valid on its own: nothing stored, readers validate
+        except PfctlError:  # not valid on its own: nothing stored, readers validate
             return None
     try:
         return specstore.dumps(spec, text)
