@@ -61,28 +61,6 @@ def naive_euler(rhs, X0, t_final, rate=50.0):
     return X, sim_data, in_rhs
 
 
-def naive_euler_lists(rhs, X0, t_final, rate=50.0):
-    """:func:`naive_euler` on a right-hand side of float lists (``rhs(t, xs) -> list``,
-    the scalar kernel's ``.lists``, the very function pfctl's single runs integrate): the
-    same Euler steps and log, the state a list, so that the baseline pays no array
-    conversions per step either. Returns ``(X_final, log, seconds inside rhs)``."""
-    dt = 1.0 / rate
-    X = [float(v) for v in np.asarray(X0, float)]
-    m = len(X)
-    n = int(round(t_final * rate))
-    sim_data = np.empty((n, 2 * m))
-    in_rhs = 0.0
-    clock = time.perf_counter
-    for k in range(n):
-        t0 = clock()
-        dX = rhs(k * dt, X)
-        in_rhs += clock() - t0
-        sim_data[k, :m] = X
-        sim_data[k, m:] = dX
-        X = [x + dt * d for x, d in zip(X, dX)]
-    return np.array(X), sim_data, in_rhs
-
-
 REPEAT = 5
 """Every timed figure is the median of this many runs, on both sides of a ratio."""
 FLOOR_FLOPS = 480
@@ -134,22 +112,16 @@ def numpy_floor(rows: int = 125) -> float:
 
 
 def _timed(rhs):
-    """``rhs`` and a list that accumulates the seconds spent inside it (its ``.lists``
-    form too, which :func:`pfctl.simulate.integrate` integrates when present)."""
+    """``rhs`` and a list that accumulates the seconds spent inside it."""
     acc = [0.0]
     clock = time.perf_counter
 
-    def wrap(fn):
-        def f(t, X):
-            t0 = clock()
-            out = fn(t, X)
-            acc[0] += clock() - t0
-            return out
-        return f
+    def f(t, X):
+        t0 = clock()
+        out = rhs(t, X)
+        acc[0] += clock() - t0
+        return out
 
-    f = wrap(rhs)
-    if hasattr(rhs, "lists"):
-        f.lists = wrap(rhs.lists)  # type: ignore[attr-defined]
     return f, acc
 
 
@@ -316,10 +288,7 @@ def main() -> None:
         lambda: naive_euler(loop.rhs, X0, tf, rate))
     t_naive_k, (_, _, naive_k_in_rhs) = _median_time(
         lambda: naive_euler(kernel, X0, tf, rate))
-    t_naive_kl, (_, _, naive_kl_in_rhs) = _median_time(
-        lambda: naive_euler_lists(kernel.lists, X0, tf, rate))
     c_ref, c_ker = _per_evaluation(loop.rhs, X), _per_evaluation(kernel, X)
-    c_kl = _per_evaluation(kernel.lists, [x.tolist() for x in X])
     runs = []
     for _ in range(REPEAT):  # instrumented runs: (wall, inside rhs), median by wall time
         timed, acc = _timed(kernel)
@@ -328,33 +297,31 @@ def main() -> None:
         runs.append((time.perf_counter() - t0, acc[0]))
     t_sim_timed, pfctl_in_rhs = sorted(runs)[REPEAT // 2]
     err = float(np.linalg.norm(Xn[:2] - X[-1, :2]))
-    print(f"simulate {tf:.0f} s circle capture, pfctl (DOPRI5 on float lists, scalar kernel "
-          f"rhs): {t_sim:.4f} s wall ({vs(t_sim)}; {1e3 * t_sim / tf:.3f} ms per simulated "
+    print(f"simulate {tf:.0f} s circle capture, pfctl (DOPRI5, scalar kernel rhs): "
+          f"{t_sim:.4f} s wall ({vs(t_sim)}; {1e3 * t_sim / tf:.3f} ms per simulated "
           f"s, {nfev} rhs evaluations, {status})")
     print(f"baseline naive: fixed-step Euler at {rate:.0f} Hz in a Python loop, logging "
           f"into a preallocated array, reference (array-based) rhs: {t_naive:.3f} s wall "
           f"({n_naive} steps); final position differs by {err:.3f} m")
     print(f"ratio   naive / pfctl, each with its usual rhs (NOT the same rhs): "
           f"{t_naive / t_sim:.1f}x")
-    print(f"ratio   FAIR: naive Euler on pfctl's kernel, in lists as pfctl calls it / pfctl "
-          f"(same rhs, same repeats, medians of {REPEAT}): {t_naive_kl:.3f} s / "
-          f"{t_sim:.4f} s = {t_naive_kl / t_sim:.1f}x; with the kernel's array form in the "
-          f"naive loop: {t_naive_k:.3f} s / {t_sim:.4f} s = {t_naive_k / t_sim:.1f}x")
+    print(f"ratio   FAIR: naive Euler with pfctl's kernel / pfctl with its kernel "
+          f"(same rhs, same repeats, medians of {REPEAT}): {t_naive_k:.3f} s / "
+          f"{t_sim:.4f} s = {t_naive_k / t_sim:.1f}x")
     print("  where it comes from:")
     print(f"    rhs evaluations           {n_naive} / {nfev} = {n_naive / nfev:.1f}x fewer "
           "(error-controlled DOPRI5 steps of 6 evaluations instead of Euler at 50 Hz)")
     print(f"    cost of one evaluation    reference {1e6 * c_ref:.1f} us, kernel "
-          f"{1e6 * c_ker:.1f} us (arrays) / {1e6 * c_kl:.1f} us (lists) = "
-          f"{c_ref / c_kl:.1f}x cheaper than the reference (alone, on the run's samples)")
-    print(f"    naive wall time           {naive_kl_in_rhs:.3f} s inside the kernel rhs, "
-          f"{t_naive_kl - naive_kl_in_rhs:.3f} s in the loop and its log")
+          f"{1e6 * c_ker:.1f} us = {c_ref / c_ker:.1f}x cheaper (alone, on the run's samples)")
+    print(f"    naive wall time           {naive_k_in_rhs:.3f} s inside the kernel rhs, "
+          f"{t_naive_k - naive_k_in_rhs:.3f} s in the loop and its log")
     print(f"    pfctl wall time           {1e3 * pfctl_in_rhs:.1f} ms inside the rhs, "
           f"{1e3 * (t_sim_timed - pfctl_in_rhs):.1f} ms in the integrator, events, sampling "
           f"(instrumented run, median of {REPEAT})")
     print(f"    ceiling, same rhs         a free integrator would leave pfctl its {nfev} "
-          f"evaluations: {t_naive_kl:.3f} s / {1e3 * pfctl_in_rhs:.1f} ms = "
-          f"{t_naive_kl / pfctl_in_rhs:.1f}x at most ({n_naive / nfev:.1f}x fewer "
-          f"evaluations x {t_naive_kl / naive_kl_in_rhs:.2f} for the naive loop's own "
+          f"evaluations: {t_naive_k:.3f} s / {1e3 * pfctl_in_rhs:.1f} ms = "
+          f"{t_naive_k / pfctl_in_rhs:.1f}x at most ({n_naive / nfev:.1f}x fewer "
+          f"evaluations x {t_naive_k / naive_k_in_rhs:.2f} for the naive loop's own "
           "cost); 100x needs a cheaper rhs on pfctl's side only (the compiled engine, below)")
     print(f"    same rhs in both: reference  naive {t_naive:.3f} s / pfctl {t_sim_ref:.3f} s "
           f"= {t_naive / t_sim_ref:.1f}x (the integration strategy alone)")
@@ -365,9 +332,9 @@ def main() -> None:
     print(f"floor   one rhs evaluation is ~{FLOOR_FLOPS} flops + {FLOOR_TRANSCENDENTAL} "
           f"transcendental calls: a tight pure-Python loop of that arithmetic takes "
           f"{1e6 * fl_py:.1f} us, numpy over 125 rows {1e6 * fl_np:.2f} us per row")
-    print(f"        scalar kernel {1e6 * c_kl:.1f} us per evaluation (lists; "
-          f"{1e6 * c_ker:.1f} us with arrays) = {c_kl / fl_py:.2f}x the Python floor; "
-          f"reference rhs {1e6 * c_ref:.1f} us = {c_ref / fl_py:.1f}x")
+    print(f"        scalar kernel {1e6 * c_ker:.1f} us per evaluation = "
+          f"{c_ker / fl_py:.2f}x the Python floor; reference rhs {1e6 * c_ref:.1f} us = "
+          f"{c_ref / fl_py:.1f}x")
     if compiled is not None:
         print(f"        compiled kernel (in pfctl's compiled DOPRI5 loop) "
               f"{1e9 * compiled:.0f} ns per evaluation = {compiled / fl_py:.3f}x the Python "

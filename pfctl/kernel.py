@@ -394,9 +394,7 @@ def make_rhs(loop: ClosedLoop) -> Callable[[float, np.ndarray], np.ndarray]:
     """``rhs(t, X) -> dX/dt`` of ``loop``, the scalar kernel assembled from its stages.
 
     Same state layout and values as :meth:`ClosedLoop.rhs` (to round-off); ``X`` is a 1-D
-    float array, the result a new one. ``rhs.lists(t, xs)`` is the same function on a
-    list of floats, returning a list (for :func:`pfctl.ode.dopri5_scalar`: no array
-    conversions per evaluation). Raises :class:`KernelNotCovered` (with the reason)
+    float array, the result a new one. Raises :class:`KernelNotCovered` (with the reason)
     for a loop outside the kernel's contract (:func:`uncovered`).
     """
     why = uncovered(loop)
@@ -418,11 +416,10 @@ def make_rhs(loop: ClosedLoop) -> Callable[[float, np.ndarray], np.ndarray]:
         Kthr = tuple(float(v) for v in loop.allocator.thrusters.K)
         f_stop = 7 + n_f
 
-    def evaluate(xs):
-        """dX/dt of the state list ``xs`` as a list, or None where the reference must
-        answer (a non-finite state or result, a math domain error, an overflow)."""
+    def rhs(t, X):
+        xs = X.tolist()
         if not isfinite(sum(xs)):
-            return None
+            return ref_rhs(t, X)
         try:
             x, y, psi, u, v, r, s = xs[:7]
             s1, y1, psi_f, psi_c, kappa = errors(x, y, psi, s)
@@ -439,18 +436,9 @@ def make_rhs(loop: ClosedLoop) -> Callable[[float, np.ndarray], np.ndarray]:
                 out += [((sqrt(fc / kj) if fc >= 0.0 else -sqrt(-fc / kj)) - ns) / tj
                         for fc, ns, tj, kj in zip(f_cmd, xs[7:f_stop], tc, Kthr)]
         except (ArithmeticError, ValueError):  # math domain error, overflow of a power
-            return None
+            return ref_rhs(t, X)
         if not isfinite(sum(out)):  # a diverging state: exactly the reference's inf/NaN
-            return None
-        return out
+            return ref_rhs(t, X)
+        return np.array(out)
 
-    def rhs(t, X):
-        out = evaluate(X.tolist())
-        return ref_rhs(t, X) if out is None else np.array(out)
-
-    def rhs_lists(t, xs):
-        out = evaluate(xs)
-        return ref_rhs(t, np.array(xs)).tolist() if out is None else out
-
-    rhs.lists = rhs_lists  # type: ignore[attr-defined]  # for ode.dopri5_scalar
     return rhs

@@ -14,7 +14,7 @@ by bisection. Stiff problems (the paper's literal gains) still go to scipy's LSO
 from __future__ import annotations
 
 from dataclasses import dataclass
-from math import isfinite, sqrt
+from math import sqrt
 
 import numpy as np
 
@@ -176,63 +176,23 @@ def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1
                      [np.array(e) for e in t_events], nfev, nsteps, success, message)
 
 
-def _sumsq(x) -> float:
-    """``np.add.reduce(x * x)`` of a float list, in numpy's order of summation (a plain loop
-    below 8 terms; above, eight partial sums combined pairwise, then the rest: numpy's
-    unrolled ``pairwise_sum`` up to its block of 128), so that :func:`dopri5_scalar`'s
-    error norm rounds as :func:`_norm` does."""
-    n = len(x)
-    if n < 8:
-        res = 0.0
-        for v in x:
-            res += v * v
-        return res
-    if n > 128:
-        return float(np.add.reduce(np.square(np.asarray(x, float))))
-    r = [v * v for v in x[:8]]
-    m = n - n % 8
-    for i in range(8, m, 8):
-        for j in range(8):
-            r[j] += x[i + j] * x[i + j]
-    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
-    for v in x[m:]:
-        res += v * v
-    return res
-
-
-def _finite(*lists) -> bool:
-    for x in lists:
-        if not isfinite(sum(x)) and not all(map(isfinite, x)):
-            return False
-    return True
-
-
-_A2 = tuple(tuple(float(v) for v in a) for a in _A)
-_B5 = tuple(float(v) for v in _B)
-_E7 = tuple(float(v) for v in _E)
-
-
-def dopri5_scalar(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(),
-                  max_steps=1_000_000, first_step=None, max_seconds=None) -> OdeResult:
-    """:func:`dopri5` for a right-hand side on float lists: ``fun(t, y) -> dy/dt``, ``y``
-    and the result lists of floats (the scalar kernel's :func:`pfctl.kernel.make_rhs`
-    ``.lists``), and events ``g(t, y)`` on lists too.
-
-    The same method, step control, budgets, events and output as :func:`dopri5`, with the
-    per-step arithmetic of a few states in plain floats instead of a few dozen small numpy
-    calls (issue 16: the integrator's bookkeeping was as large as the kernel's cost). The
-    results equal :func:`dopri5`'s to round-off: the stage sums are taken in tableau order
-    (numpy's ``dot`` may order them otherwise), the error norm in numpy's order
-    (:func:`_sumsq`). The output samples are interpolated at the end, vectorized over all
-    samples, by the cubic Hermite interpolant of their step (the same element-wise
-    expression as :func:`dopri5`'s, so bitwise the same for the same steps).
+def dopri5_fast(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(),
+                max_steps=1_000_000, first_step=None, max_seconds=None) -> OdeResult:
+    """:func:`dopri5` bitwise (the same stages, steps, samples and events), with less
+    bookkeeping per step: the events ``g(t, y)`` take the state as a list of floats (the
+    terminal limits of a run compute in floats anyway, :mod:`pfctl.simevents`), and the
+    output samples are interpolated once at the end, vectorized over all samples, by the
+    cubic Hermite interpolant of their step (:func:`_hermite`, the same element-wise
+    expression, so the same values). The stage arithmetic stays numpy's (its summation
+    order decides the error estimate's rounding, and with it the step sizes: a change
+    there moves results by the tolerance, not by round-off). Issue 16: events and
+    sampling were ~40 % of a single run's time.
     """
     import time
 
     deadline = None if max_seconds is None else time.perf_counter() + max_seconds
     t0, tf = map(float, t_span)
-    y = [float(v) for v in np.asarray(y0, dtype=float).ravel()]
-    n = len(y)
+    y = np.asarray(y0, dtype=float).copy()
     t_eval = np.asarray(t_eval, dtype=float)
     te_list = t_eval.tolist()
     n_eval = len(te_list)
@@ -242,29 +202,28 @@ def dopri5_scalar(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(),
     n_first = k_out  # samples at or before t0: the initial state
     f = fun(t0, y)
     nfev = 1
-    g_prev = [g(t0, y) for g in events]
+    yl = y.tolist()
+    g_prev = [g(t0, yl) for g in events]
     t_events: list[list[float]] = [[] for _ in events]
     if first_step is None:  # Hairer et al., sec. II.4, initial step
-        scale = [atol + abs(v) * rtol for v in y]
-        d0 = sqrt(_sumsq([a / b for a, b in zip(y, scale)]) / n)
-        d1 = sqrt(_sumsq([a / b for a, b in zip(f, scale)]) / n)
+        scale = atol + np.abs(y) * rtol
+        d0, d1 = _norm(y / scale), _norm(f / scale)
         h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
-        f1 = fun(t0 + h0, [a + h0 * b for a, b in zip(y, f)])
+        y1 = y + h0 * f
+        f1 = fun(t0 + h0, y1)
         nfev += 1
-        d2 = sqrt(_sumsq([(a - b) / c for a, b, c in zip(f1, f, scale)]) / n) / h0
+        d2 = _norm((f1 - f) / scale) / h0
         h1 = max(1e-6, h0 * 1e-3) if max(d1, d2) <= 1e-15 else (0.01 / max(d1, d2)) ** 0.2
         h = min(100 * h0, h1)
     else:
         h = first_step
-    (_, (a10,), (a20, a21), (a30, a31, a32), (a40, a41, a42, a43),
-     (a50, a51, a52, a53, a54)) = _A2
-    b0, _, b2, b3, b4, b5 = _B5
-    e0, _, e2, e3, e4, e5, e6 = _E7
-    c1, c2, c3, c4 = (float(v) for v in _C[1:5])
-    steps: list[tuple] = []  # (k_from, k_to, t, y, f, t_new, y_new, f_new) with samples
+    C = _C.tolist()
+    steps: list[tuple] = []  # (samples, t, y, f, t_new, y_new, f_new) of steps with samples
     t = t0
     nsteps = 0
     message, success = "reached the end", True
+    k = np.empty((7, y.size))
+    isfinite_ = np.isfinite
     while t < tf:
         if nsteps >= max_steps:
             message, success = f"too many steps ({max_steps})", False
@@ -276,42 +235,38 @@ def dopri5_scalar(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(),
         if h < 1e-12 * max(1.0, abs(t)):
             message, success = f"step size underflow at t = {t:.6g}", False
             break
-        k0 = f
-        k1 = fun(t + c1 * h, [yj + h * (a10 * p) for yj, p in zip(y, k0)])
-        k2 = fun(t + c2 * h, [yj + h * (a20 * p + a21 * q) for yj, p, q in zip(y, k0, k1)])
-        k3 = fun(t + c3 * h, [yj + h * (a30 * p + a31 * q + a32 * r)
-                              for yj, p, q, r in zip(y, k0, k1, k2)])
-        k4 = fun(t + c4 * h, [yj + h * (a40 * p + a41 * q + a42 * r + a43 * s)
-                              for yj, p, q, r, s in zip(y, k0, k1, k2, k3)])
-        k5 = fun(t + h, [yj + h * (a50 * p + a51 * q + a52 * r + a53 * s + a54 * w)
-                         for yj, p, q, r, s, w in zip(y, k0, k1, k2, k3, k4)])
-        y_new = [yj + h * (b0 * p + b2 * r + b3 * s + b4 * w + b5 * x)
-                 for yj, p, r, s, w, x in zip(y, k0, k2, k3, k4, k5)]
+        k[0] = f
+        for i in range(1, 6):
+            yi = y + h * (np.dot(_A_ROWS[i], k[:i]))
+            k[i] = fun(t + C[i] * h, yi)
+        y_new = y + h * np.dot(_B, k[:6])
         f_new = fun(t + h, y_new)
+        k[6] = f_new
         nfev += 6
-        if not _finite(y_new, f_new):
+        if not (isfinite_(y_new).all() and isfinite_(f_new).all()):
             h *= 0.25
             if h < 1e-9:
                 message, success = f"non-finite state at t = {t:.6g}", False
                 break
             continue
-        en = sqrt(_sumsq([h * (e0 * p + e2 * r + e3 * s + e4 * w + e5 * x + e6 * z)
-                          / (atol + rtol * (abs(yo) if abs(yo) >= abs(yn) else abs(yn)))
-                          for p, r, s, w, x, z, yo, yn
-                          in zip(k0, k2, k3, k4, k5, f_new, y, y_new)]) / n)
+        err = h * np.dot(_E, k)
+        scale = atol + rtol * np.maximum(np.abs(y), np.abs(y_new))
+        en = _norm(err / scale)
         if en > 1.0:
             h *= max(0.2, 0.9 * en ** -0.2)
             continue
         t_new = t + h
         nsteps += 1
         hit = None
+        yl_new = y_new.tolist()
         for j, g in enumerate(events):
-            gv = g(t_new, y_new)
+            gv = g(t_new, yl_new)
             if g_prev[j] >= 0 > gv:
                 lo, hi = t, t_new
+                yl, fl, fl_new = y.tolist(), f.tolist(), f_new.tolist()
                 for _ in range(50):
                     mid = 0.5 * (lo + hi)
-                    if g(mid, _hermite_list(t, y, f, t_new, y_new, f_new, mid)) >= 0:
+                    if g(mid, _hermite_list(t, yl, fl, t_new, yl_new, fl_new, mid)) >= 0:
                         lo = mid
                     else:
                         hi = mid
@@ -323,7 +278,7 @@ def dopri5_scalar(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(),
         while k_new < n_eval and te_list[k_new] <= t_stop + 1e-12:
             k_new += 1
         if k_new > k_out:
-            steps.append((k_out, k_new, t, y, f, t_new, y_new, f_new))
+            steps.append((k_new - k_out, t, y, f, t_new, y_new, f_new))
             k_out = k_new
         if hit:
             t_events[hit[1]].append(hit[0])
@@ -332,15 +287,14 @@ def dopri5_scalar(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(),
         fac = min(10.0, 0.9 * en ** -0.2) if en > 0 else 10.0
         t, y, f = t_new, y_new, f_new
         h *= fac
-    out_y = np.empty((k_out, n))
-    out_y[:n_first] = np.asarray(y0, dtype=float).ravel()
+    out_y = np.empty((k_out, y.size))
+    out_y[:n_first] = np.asarray(y0, dtype=float)
     if steps:
-        counts = [b - a for a, b, *_ in steps]
-        idx = np.repeat(np.arange(len(steps)), counts)
         cols = list(zip(*steps))
-        T0 = np.array(cols[2])[idx][:, None]
-        T1 = np.array(cols[5])[idx][:, None]
-        Y0, F0, Y1, F1 = (np.array(cols[i])[idx] for i in (3, 4, 6, 7))
+        idx = np.repeat(np.arange(len(steps)), cols[0])
+        T0 = np.array(cols[1])[idx][:, None]
+        T1 = np.array(cols[4])[idx][:, None]
+        Y0, F0, Y1, F1 = (np.array(cols[i])[idx] for i in (2, 3, 5, 6))
         te = t_eval[n_first:k_out][:, None]
         ys = _hermite(T0, Y0, F0, T1, Y1, F1, te)
         at_end = te[:, 0] >= T1[:, 0]
@@ -351,7 +305,8 @@ def dopri5_scalar(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(),
 
 
 def _hermite_list(t0, y0, f0, t1, y1, f1, t):
-    """:func:`_hermite` at one time on float lists (the same operations, element-wise)."""
+    """:func:`_hermite` at one time ``t`` on float lists: the same operations on each
+    element, so the same values."""
     h = t1 - t0
     s = (t - t0) / h
     h00 = (1 + 2 * s) * (1 - s) ** 2

@@ -53,7 +53,7 @@ def events(loop: ClosedLoop, spec: Spec):
 
 
 def events_lists(loop: ClosedLoop, spec: Spec):
-    """:func:`events` on state lists (for :func:`pfctl.ode.dopri5_scalar`): the same
+    """:func:`events` on state lists (for :func:`pfctl.ode.dopri5_fast`): the same
     values; a non-finite state goes to the array expressions as there."""
     sim = spec.simulation
     errors = make_path_errors(loop.path)

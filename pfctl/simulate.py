@@ -26,7 +26,7 @@ from .closedloop import ClosedLoop
 from .control import Controller
 from .guidance import KinematicLaw
 from .kernel import covers, make_rhs
-from .ode import dopri5, dopri5_rows, dopri5_scalar
+from .ode import dopri5, dopri5_fast, dopri5_rows
 from .simevents import budget_event, events, events_lists, limits_at_start  # noqa: F401
 from .spec import Spec
 from .trajectory import (  # noqa: F401
@@ -181,15 +181,10 @@ def integrate(loop: ClosedLoop, spec: Spec, rhs=None) -> Integration:
     t0 = time.perf_counter()
     budget_hit = False
     with np.errstate(all="ignore"):
-        if method == "DOPRI5" and kind is RhsKind.KERNEL and hasattr(fun, "lists"):
-            # the kernel on float lists: the integrator's arithmetic in floats too
-            sol = dopri5_scalar(fun.lists, (0.0, t_eval[-1]), X0, t_eval, rtol=sim.rtol,
-                                atol=sim.atol, events=events_lists(loop, spec),
-                                max_steps=MAX_STEPS, max_seconds=MAX_SECONDS)
-        elif method == "DOPRI5":
-            sol = dopri5(fun, (0.0, t_eval[-1]), X0, t_eval, rtol=sim.rtol,
-                         atol=sim.atol, events=evs, max_steps=MAX_STEPS,
-                         max_seconds=MAX_SECONDS)
+        if method == "DOPRI5":  # dopri5 bitwise, events in floats, samples at the end
+            sol = dopri5_fast(fun, (0.0, t_eval[-1]), X0, t_eval, rtol=sim.rtol,
+                              atol=sim.atol, events=events_lists(loop, spec),
+                              max_steps=MAX_STEPS, max_seconds=MAX_SECONDS)
         else:
             from scipy.integrate import solve_ivp  # ~1 s to import: only when asked for
 

@@ -64,18 +64,3 @@ def test_floors_and_baseline_are_measured():
 
     assert baseline_loop() > 0 and python_floor() > 0 and numpy_floor(rows=8) > 0
 
-
-def test_naive_euler_on_lists_is_the_same_euler():
-    """The list form of the naive baseline takes naive_euler's steps bitwise (the same
-    update x + dt * dx per element), so the fair ratio compares one Euler."""
-    import numpy as np
-
-    from pfctl.bench import naive_euler, naive_euler_lists
-
-    A = np.array([[-1.0, 0.5, 0.0], [0.2, -0.7, 0.1], [0.0, 0.3, -0.4]])
-    X0 = np.array([1.0, -2.0, 0.5])
-    X, log, _ = naive_euler(lambda t, x: A @ x + np.sin(t), X0, 3.0)
-    Xl, logl, _ = naive_euler_lists(lambda t, x: (A @ np.array(x) + np.sin(t)).tolist(),
-                                    X0, 3.0)
-    np.testing.assert_array_equal(logl, log)
-    np.testing.assert_array_equal(Xl, X)

@@ -48,16 +48,16 @@ def test_closed_loop_agrees_with_scipy_rk45():
     np.testing.assert_allclose(X1[:, 3:6], X2[:, 3:6], atol=1e-5)
 
 
-def _lists(f):
-    return lambda t, y: f(t, np.array(y)).tolist()
+
+def _lists(g):
+    return lambda t, y: g(t, np.array(y))
 
 
 @pytest.mark.parametrize("n", [2, 7, 11])
-def test_dopri5_scalar_takes_dopri5s_steps(n):
-    """The float-list integrator is dopri5 to round-off: the same accepted and rejected
-    steps (evaluation count), samples within 1e-13, an event at the same time; n = 11
-    exercises numpy's unrolled sum in the error norm."""
-    from pfctl.ode import dopri5_scalar
+def test_dopri5_fast_is_dopri5_bitwise(n):
+    """dopri5_fast (events on lists, samples at the end) takes dopri5's steps and gives its
+    samples and event times bitwise, with and without an event that ends the run."""
+    from pfctl.ode import dopri5_fast
 
     rng = np.random.default_rng(n)
     A = rng.normal(size=(n, n)) - 2.0 * np.eye(n)
@@ -67,30 +67,36 @@ def test_dopri5_scalar_takes_dopri5s_steps(n):
 
     y0 = rng.normal(size=n)
     t = np.linspace(0.0, 6.0, 61)
-    ev = [lambda t, y: 5.0 - abs(y[0])]
-    a = dopri5(f, (0, 6), y0, t, rtol=1e-7, atol=1e-9, events=ev)
-    b = dopri5_scalar(_lists(f), (0, 6), y0, t, rtol=1e-7, atol=1e-9, events=ev)
-    assert (a.nfev, a.nsteps, a.success, a.message) == (b.nfev, b.nsteps, b.success,
-                                                         b.message)
-    np.testing.assert_array_equal(a.t, b.t)
-    np.testing.assert_allclose(b.y, a.y, rtol=1e-12, atol=1e-13)
-    for ea, eb in zip(a.t_events, b.t_events):
-        np.testing.assert_allclose(eb, ea, rtol=1e-12)
+    for ev in ([], [lambda t, y: 5.0 - abs(y[0]), lambda t, y: 4.0 - t - 0.1 * y[-1]]):
+        a = dopri5(f, (0, 6), y0, t, rtol=1e-7, atol=1e-9, events=ev)
+        b = dopri5_fast(f, (0, 6), y0, t, rtol=1e-7, atol=1e-9,
+                        events=[_lists(g) for g in ev])
+        assert (a.nfev, a.nsteps, a.success, a.message) == (b.nfev, b.nsteps, b.success,
+                                                             b.message)
+        np.testing.assert_array_equal(a.t, b.t)
+        np.testing.assert_array_equal(a.y, b.y)
+        for ea, eb in zip(a.t_events, b.t_events):
+            np.testing.assert_array_equal(ea, eb)
+    assert any(len(e) for e in b.t_events)  # the event case did end on an event
 
 
-def test_dopri5_scalar_closed_form_and_event():
-    from pfctl.ode import _sumsq, dopri5_scalar
+@pytest.mark.slow
+def test_single_runs_are_dopri5_bitwise(config_design):
+    """pfctl.simulate.integrate (dopri5_fast, the events in floats) gives the run that
+    dopri5 with the array events gives, bitwise: paper_circle and the lawnmower, whose
+    kinks make the step control sensitive to any rounding."""
+    from pfctl.kernel import make_rhs
+    from pfctl.simevents import events
+    from pfctl.simulate import MAX_STEPS, _t_eval, build_loop, integrate, start
 
-    f = lambda t, y: [y[1], -y[0]]  # noqa: E731
-    t = np.linspace(0, 20, 81)
-    r = dopri5_scalar(f, (0, 20), [1.0, 0.0], t, rtol=1e-9, atol=1e-12)
-    assert r.success and r.y.shape == (81, 2)
-    np.testing.assert_allclose(r.y[:, 0], np.cos(t), atol=1e-7)
-    r = dopri5_scalar(f, (0, 20), [1.0, 0.0], np.linspace(0, 20, 41), rtol=1e-9,
-                      atol=1e-12, events=[lambda t, y: y[0] + 0.5])
-    assert r.t_events[0][0] == pytest.approx(2 * np.pi / 3, abs=1e-7)
-    assert r.t[-1] <= r.t_events[0][0]
-    for m in (3, 8, 11, 17, 130):  # numpy's order of summation, bitwise
-        rng = np.random.default_rng(m)
-        x = rng.normal(size=m) * 10.0 ** rng.uniform(-8, 8, size=m)  # rounding shows
-        assert _sumsq(x.tolist()) == float(np.add.reduce(x * x))
+    for name in ("paper_circle", "lawnmower"):
+        spec, d = config_design(name)
+        loop, X0 = start(build_loop(spec, d), spec)
+        run = integrate(loop, spec)
+        sim = spec.simulation
+        te = _t_eval(sim)
+        ref = dopri5(make_rhs(loop), (0.0, te[-1]), X0, te, rtol=sim.rtol, atol=sim.atol,
+                     events=events(loop, spec), max_steps=MAX_STEPS)
+        assert run.stats.nfev == ref.nfev
+        np.testing.assert_array_equal(run.t, ref.t)
+        np.testing.assert_array_equal(run.X, ref.y)
