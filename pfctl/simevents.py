@@ -47,8 +47,8 @@ def events(loop: ClosedLoop, spec: Spec):
             return loop.path.length - X[IX_S] - 1e-6
         evs.append(path_end)
     for e in evs:
-        e.terminal = True
-        e.direction = -1
+        e.terminal = True  # type: ignore[attr-defined]  # scipy solve_ivp event flags
+        e.direction = -1  # type: ignore[attr-defined]
     return evs
 
 
@@ -102,8 +102,8 @@ def budget_event(counter: list, limit: int):
             state["t_cut"] = 0.5 * (state["t_prev"] + t)
         return state["t_cut"] - t
 
-    budget.terminal = True
-    budget.direction = -1
+    budget.terminal = True  # type: ignore[attr-defined]
+    budget.direction = -1  # type: ignore[attr-defined]
     return budget
 
 

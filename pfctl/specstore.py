@@ -39,17 +39,22 @@ class StaleSpec(ValueError):
     """The stored spec cannot be used (absent, altered, of another text or code version)."""
 
 
-def fingerprint() -> str:
+def fingerprint() -> str | None:
     """sha256 of the source of the modules that define, parse and store specs, with the
-    pydantic version: a stored spec of other code is not used."""
+    pydantic version: a stored spec of other code is not used. None where the sources
+    cannot be read (then nothing is stored and nothing stored is used)."""
     if not _FINGERPRINT:
         import pydantic
 
         h = hashlib.sha256(pydantic.VERSION.encode())
         root = Path(__file__).resolve().parent
-        for name in _SOURCES:
-            h.update((root / name).read_bytes())
-        _FINGERPRINT.append(h.hexdigest())
+        try:
+            for name in _SOURCES:
+                h.update((root / name).read_bytes())
+        except OSError:
+            _FINGERPRINT.append(None)
+        else:
+            _FINGERPRINT.append(h.hexdigest())
     return _FINGERPRINT[0]
 
 
@@ -91,7 +96,10 @@ def _sha(text: str) -> str:
 def dumps(sp, text: str) -> str:
     """The stored form of the validated spec ``sp`` of the YAML ``text`` (raises
     TypeError for a value it cannot store)."""
-    return PREFIX + json.dumps({"code": fingerprint(), "text_sha256": _sha(text),
+    code = fingerprint()
+    if code is None:
+        raise TypeError("the spec's code cannot be fingerprinted; nothing stored")
+    return PREFIX + json.dumps({"code": code, "text_sha256": _sha(text),
                                 "spec": _enc(sp)}, separators=(",", ":"), allow_nan=False)
 
 
@@ -104,7 +112,8 @@ def loads(stored, text: str):
         data = json.loads(stored[len(PREFIX):])
     except ValueError:
         raise StaleSpec("the stored spec is not JSON") from None
-    if not isinstance(data, dict) or data.get("code") != fingerprint():
+    code = fingerprint()
+    if code is None or not isinstance(data, dict) or data.get("code") != code:
         raise StaleSpec("the stored spec is of another version of the spec's code")
     if data.get("text_sha256") != _sha(text):
         raise StaleSpec("the stored spec is not of this text")

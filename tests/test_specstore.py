@@ -38,6 +38,11 @@ def test_stale_or_damaged_forms_are_refused(monkeypatch):
     monkeypatch.setattr(specstore, "_FINGERPRINT", ["other code"])
     with pytest.raises(specstore.StaleSpec, match="version"):
         specstore.loads(s, text)
+    monkeypatch.setattr(specstore, "_FINGERPRINT", [None])  # sources unreadable
+    with pytest.raises(specstore.StaleSpec):
+        specstore.loads(s, text)
+    with pytest.raises(TypeError):
+        specstore.dumps(sp, text)
 
 
 def _design(tmp_path):
