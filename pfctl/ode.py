@@ -194,6 +194,136 @@ def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1
                      [np.array(e) for e in t_events], nfev, nsteps, success, message)
 
 
+def dopri5_fast(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(),
+                max_steps=1_000_000, first_step=None, max_seconds=None) -> OdeResult:
+    """:func:`dopri5` bitwise (the same stages, steps, samples and events), with less
+    bookkeeping per step: the events ``g(t, y)`` take the state as a list of floats (the
+    terminal limits of a run compute in floats anyway, :mod:`pfctl.simevents`), and the
+    output samples are evaluated once at the end, vectorized over all samples, on the
+    continuous extension of their step (:func:`_dense`: the step's coefficients ``_P^T K``
+    by the same product, the polynomial by the same element-wise expression, so the same
+    values). The stage arithmetic stays numpy's (its summation
+    order decides the error estimate's rounding, and with it the step sizes: a change
+    there moves results by the tolerance, not by round-off). Issue 16: events and
+    sampling were ~40 % of a single run's time.
+    """
+    import time
+
+    deadline = None if max_seconds is None else time.perf_counter() + max_seconds
+    t0, tf = map(float, t_span)
+    y = np.asarray(y0, dtype=float).copy()
+    t_eval = np.asarray(t_eval, dtype=float)
+    te_list = t_eval.tolist()
+    n_eval = len(te_list)
+    k_out = 0
+    while k_out < n_eval and te_list[k_out] <= t0:
+        k_out += 1
+    n_first = k_out  # samples at or before t0: the initial state
+    f = fun(t0, y)
+    nfev = 1
+    yl = y.tolist()
+    g_prev = [g(t0, yl) for g in events]
+    t_events: list[list[float]] = [[] for _ in events]
+    if first_step is None:  # Hairer et al., sec. II.4, initial step
+        scale = atol + np.abs(y) * rtol
+        d0, d1 = _norm(y / scale), _norm(f / scale)
+        h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+        y1 = y + h0 * f
+        f1 = fun(t0 + h0, y1)
+        nfev += 1
+        d2 = _norm((f1 - f) / scale) / h0
+        h1 = max(1e-6, h0 * 1e-3) if max(d1, d2) <= 1e-15 else (0.01 / max(d1, d2)) ** 0.2
+        h = min(100 * h0, h1)
+    else:
+        h = first_step
+    C = _C.tolist()
+    steps: list[tuple] = []  # (samples, t, h, y, y_new, _P^T K) of steps with samples
+    t = t0
+    nsteps = 0
+    message, success = "reached the end", True
+    k = np.empty((7, y.size))
+    isfinite_ = np.isfinite
+    while t < tf:
+        if nsteps >= max_steps:
+            message, success = f"too many steps ({max_steps})", False
+            break
+        if deadline is not None and time.perf_counter() > deadline:
+            message, success = f"wall-time budget ({max_seconds:g} s) exhausted", False
+            break
+        h = min(h, tf - t)
+        if h < 1e-12 * max(1.0, abs(t)):
+            message, success = f"step size underflow at t = {t:.6g}", False
+            break
+        k[0] = f
+        for i in range(1, 6):
+            yi = y + h * (np.dot(_A_ROWS[i], k[:i]))
+            k[i] = fun(t + C[i] * h, yi)
+        y_new = y + h * np.dot(_B, k[:6])
+        f_new = fun(t + h, y_new)
+        k[6] = f_new
+        nfev += 6
+        if not (isfinite_(y_new).all() and isfinite_(f_new).all()):
+            h *= 0.25
+            if h < 1e-9:
+                message, success = f"non-finite state at t = {t:.6g}", False
+                break
+            continue
+        err = h * np.dot(_E, k)
+        scale = atol + rtol * np.maximum(np.abs(y), np.abs(y_new))
+        en = _norm(err / scale)
+        if en > 1.0:
+            h *= max(0.2, 0.9 * en ** -0.2)
+            continue
+        t_new = t + h
+        nsteps += 1
+        hit = None
+        yl_new = y_new.tolist()
+        for j, g in enumerate(events):
+            gv = g(t_new, yl_new)
+            if g_prev[j] >= 0 > gv:
+                lo, hi = t, t_new
+                for _ in range(50):  # once per run (terminal events): dopri5's numpy form
+                    mid = 0.5 * (lo + hi)
+                    if g(mid, _dense(y, h, k, (mid - t) / h).tolist()) >= 0:
+                        lo = mid
+                    else:
+                        hi = mid
+                if hit is None or hi < hit[0]:
+                    hit = (hi, j)
+            g_prev[j] = gv
+        t_stop = hit[0] if hit else t_new
+        k_new = k_out
+        while k_new < n_eval and te_list[k_new] <= t_stop + 1e-12:
+            k_new += 1
+        if k_new > k_out:
+            steps.append((k_new - k_out, t, h, y, y_new, _P.T @ k))
+            k_out = k_new
+        if hit:
+            t_events[hit[1]].append(hit[0])
+            message = "event"
+            break
+        fac = min(10.0, 0.9 * en ** -0.2) if en > 0 else 10.0
+        t, y, f = t_new, y_new, f_new
+        h *= fac
+    out_y = np.empty((k_out, y.size))
+    out_y[:n_first] = np.asarray(y0, dtype=float)
+    if steps:
+        cols = list(zip(*steps))
+        idx = np.repeat(np.arange(len(steps)), cols[0])
+        T0 = np.array(cols[1])[idx][:, None]
+        H = np.array(cols[2])[idx][:, None]
+        Y0, Y1 = np.array(cols[3])[idx], np.array(cols[4])[idx]
+        Q = np.array(cols[5])[idx]  # (samples, 4, n)
+        te = t_eval[n_first:k_out][:, None]
+        th = (te - T0) / H
+        ys = Y0 + H * (th * (Q[:, 0] + th * (Q[:, 1] + th * (Q[:, 2] + th * Q[:, 3]))))
+        at_end = te[:, 0] >= (T0 + H)[:, 0]
+        ys[at_end] = Y1[at_end]
+        out_y[n_first:] = ys
+    return OdeResult(t_eval[:k_out].copy(), out_y, [np.array(e) for e in t_events], nfev,
+                     nsteps, success, message)
+
+
 # --------------------------------------------------------------------------- many rows
 @dataclass(frozen=True)
 class RowsResult:

@@ -76,3 +76,56 @@ def test_continuous_extension_ends_at_the_step_end():
     # theta = 1 gives the 5th-order solution: the rows of P sum to the weights b (and 0
     # for the seventh, FSAL stage); theta = 0 the step's start.
     np.testing.assert_allclose(_P.sum(axis=1), np.append(_B, 0.0), rtol=0, atol=1e-15)
+
+
+def _lists(g):
+    return lambda t, y: g(t, np.array(y))
+
+
+@pytest.mark.parametrize("n", [2, 7, 11])
+def test_dopri5_fast_is_dopri5_bitwise(n):
+    """dopri5_fast (events on lists, samples at the end) takes dopri5's steps and gives its
+    samples and event times bitwise, with and without an event that ends the run."""
+    from pfctl.ode import dopri5_fast
+
+    rng = np.random.default_rng(n)
+    A = rng.normal(size=(n, n)) - 2.0 * np.eye(n)
+
+    def f(t, y):
+        return A @ y + np.sin(y) + np.cos(3.0 * t)
+
+    y0 = rng.normal(size=n)
+    t = np.linspace(0.0, 6.0, 61)
+    for ev in ([], [lambda t, y: 5.0 - abs(y[0]), lambda t, y: 4.0 - t - 0.1 * y[-1]]):
+        a = dopri5(f, (0, 6), y0, t, rtol=1e-7, atol=1e-9, events=ev)
+        b = dopri5_fast(f, (0, 6), y0, t, rtol=1e-7, atol=1e-9,
+                        events=[_lists(g) for g in ev])
+        assert (a.nfev, a.nsteps, a.success, a.message) == (b.nfev, b.nsteps, b.success,
+                                                             b.message)
+        np.testing.assert_array_equal(a.t, b.t)
+        np.testing.assert_array_equal(a.y, b.y)
+        for ea, eb in zip(a.t_events, b.t_events):
+            np.testing.assert_array_equal(ea, eb)
+    assert any(len(e) for e in b.t_events)  # the event case did end on an event
+
+
+@pytest.mark.slow
+def test_single_runs_are_dopri5_bitwise(config_design):
+    """pfctl.simulate.integrate (dopri5_fast, the events in floats) gives the run that
+    dopri5 with the array events gives, bitwise: paper_circle and the lawnmower, whose
+    kinks make the step control sensitive to any rounding."""
+    from pfctl.kernel import make_rhs
+    from pfctl.simevents import events
+    from pfctl.simulate import MAX_STEPS, _t_eval, build_loop, integrate, start
+
+    for name in ("paper_circle", "lawnmower"):
+        spec, d = config_design(name)
+        loop, X0 = start(build_loop(spec, d), spec)
+        run = integrate(loop, spec)
+        sim = spec.simulation
+        te = _t_eval(sim)
+        ref = dopri5(make_rhs(loop), (0.0, te[-1]), X0, te, rtol=sim.rtol, atol=sim.atol,
+                     events=events(loop, spec), max_steps=MAX_STEPS)
+        assert run.stats.nfev == ref.nfev
+        np.testing.assert_array_equal(run.t, ref.t)
+        np.testing.assert_array_equal(run.X, ref.y)
