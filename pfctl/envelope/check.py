@@ -215,8 +215,13 @@ def current_grid(n: int) -> int:
 
 def verify_block(design, spec, sim: dict | None = None,
                  env: Envelope | current_env.CurrentEnvelope | None = None,
-                 samples: int | None = None) -> tuple[dict, str, str]:
+                 samples: int | None = None, s_start: float | None = None
+                 ) -> tuple[dict, str, str]:
     """The ``envelope`` block of verify.json, a status (``pass``/``fail``) and a summary.
+
+    ``s_start``: the target's arc length at the start when it is known to be the closest
+    path point (an in-memory run's ``s[0]``, which the simulation set by the same search);
+    None: searched here.
 
     ``fail``: the solver-free recheck fails, or from the first sample inside the envelope
     (``run.enters_envelope_at``; t = 0 for a start inside) the run shows a saturated
@@ -263,7 +268,7 @@ def verify_block(design, spec, sim: dict | None = None,
         start_V_T = current_env.start_V_T(env, path, eta0, nu0, V_c)
         inside = start_V_T <= env.level
     else:
-        inside = start_inside(env, path, eta0, nu0)
+        inside = start_inside(env, path, eta0, nu0, s_start)
     if is_current:
         extra = dict(start_V_T=start_V_T)
     else:

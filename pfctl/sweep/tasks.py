@@ -119,7 +119,8 @@ def scenario_metrics(spec: Spec, design, traj, design_checks) -> dict:
     """
     from ..verify import overall, verify_run
 
-    checks = verify_run(_coarse(spec), design, traj.data, traj.attrs, run_only=True)
+    checks = verify_run(_coarse(spec), design, traj.data, traj.attrs, run_only=True,
+                        trusted=True)
     names = {c.name for c in design_checks}
     checks = list(design_checks) + [c for c in checks if c.name not in names]
     by = {c.name: c for c in checks}

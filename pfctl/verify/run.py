@@ -11,7 +11,7 @@ import numpy as np
 
 from ..build import build
 from ..guidance import KinematicLaw
-from .checks import Check, Status
+from .checks import FAIL, PASS, Check, Status
 from .design_spec import check_design_spec
 from .kinematic import check_c1, check_identity
 from .lag import check_thruster_lag
@@ -95,7 +95,7 @@ def _replay(loop, sim, spec, rtol: float, atol: float) -> dict | None:
 
 
 def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
-               run_only: bool = False) -> list[Check]:
+               run_only: bool = False, trusted: bool = False) -> list[Check]:
     """Every check the files support. ``A_of_theta`` overrides the vessel model's A.
 
     ``sim``: the run's signals (a ``sim.h5``'s datasets or a trajectory's ``data``); only
@@ -103,6 +103,16 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
     signal is recomputed and compared ("recorded signals"). ``run_only``: only the checks
     of the run, without the run-independent ones that ``verify_run(spec, design)`` gives
     (a sweep computes those once per design).
+
+    ``trusted``: ``sim`` is a trajectory this process has just simulated and recorded
+    (:func:`pfctl.simulate.simulate_many`: the states from the integrator, every derived
+    signal evaluated from them by :func:`pfctl.trajectory.record` on the reference loop,
+    the function the recomputation calls): its signals are used as they are, not
+    recomputed ("recorded signals" then says so), and the start's closest path point is
+    the run's ``s[0]`` (set by the same closest-point search). Everything that checks the
+    integration stays independent of the engine: "closed-loop solution" evaluates the
+    reference loop's derivative at the states, and every certificate check reads the
+    signals of the reference loop. A file is never trusted.
     """
     from ..simulate import build_loop
 
@@ -129,7 +139,8 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
     attrs = dict(sim_attrs or {})
     rtol, atol = _tolerances(spec, attrs)
     replay = _replay(loop, sim, spec, rtol, atol)
-    rec, chk = recompute_signals(loop, sim, replay)
+    rec, chk = (_trusted_signals(loop, sim) if trusted and replay is None
+                else recompute_signals(loop, sim, replay))
     checks.append(chk)
     if rec is None:
         return checks
@@ -172,18 +183,37 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
                   else check_derivative_sampled(sim, v.derivative_rtol, spec.simulation))
     checks.append(performance(sim, attrs, spec, model.path, ves.length))
     if v.envelope:  # with the run: start_inside and the run inside belong to it
-        checks.append(check_envelope(spec, design, sim))
+        checks.append(check_envelope(spec, design, sim, s_start=float(sim["s"][0])
+                                     if trusted and len(sim["s"]) else None))
     return checks
 
 
-def check_envelope(spec, design, sim=None) -> Check:
+def _trusted_signals(loop, sim: dict) -> tuple[dict | None, Check]:
+    """The signals of an in-memory run as they are (``verify_run(trusted=True)``), and the
+    "recorded signals" check that says so; a state the loop lacks fails as in
+    :func:`.recompute.recompute_signals`."""
+    name = "recorded signals"
+    X, why = state_rows(loop, sim)
+    t = np.asarray(sim["t"], float)
+    if X is None:
+        return None, Check(name, FAIL, None, "file", why, {})
+    if len(t) == 0:
+        return None, Check(name, FAIL, None, "t", "no samples", {})
+    if len(t) > 1 and not np.all(np.diff(t) > 0):
+        return None, Check(name, FAIL, None, "t", "sample times do not increase", {})
+    return dict(sim, t=t), Check(name, PASS, None, "-", "in memory: recorded from the "
+                                 "integrated states by the reference loop in this process "
+                                 "(not recomputed)", {"trusted": True})
+
+
+def check_envelope(spec, design, sim=None, s_start: float | None = None) -> Check:
     """The certified envelope (docs/theory.md sec. 6.10), rechecked on samples, and the run
     inside it; ``detail`` is the ``envelope`` block of verify.json. :func:`verify_run`
     adds it when there is a run (a sweep's design-only checks then hold no start);
     ``pfctl verify`` on a design alone adds it without the run."""
     from .. import envelope
 
-    block, status, summary = envelope.verify_block(design, spec, sim)
+    block, status, summary = envelope.verify_block(design, spec, sim, s_start=s_start)
     bound = block.get("thrust_bound") or [1.0]
     where = ("start inside" if block["start_inside"] else "start outside") + (
         f", inside from t={block['run']['enters_envelope_at']:.1f} s" if "run" in block
