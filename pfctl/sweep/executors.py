@@ -86,8 +86,17 @@ def _init_worker(parent: int) -> None:
     warm_up()
 
 
+def _ready() -> bool:
+    """A no-op task: it returns once the worker has started (and warmed up)."""
+    return True
+
+
 class LocalPool(ProcessPoolExecutor):
-    """A local process pool: spawned, single-threaded BLAS, warm, dies with its parent."""
+    """A local process pool: spawned, single-threaded BLAS, warm, dies with its parent.
+
+    :meth:`start` spawns every worker at once (a process pool otherwise spawns one per
+    submission that finds no idle worker, so the second worker would start, and spend its
+    warm-up, only when the first chunk is submitted after the design)."""
 
     def __init__(self, workers: int):
         import multiprocessing
@@ -98,6 +107,13 @@ class LocalPool(ProcessPoolExecutor):
         super().__init__(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
                          initializer=_init_worker, initargs=(os.getpid(),))
         self.capacity = 2 * workers
+        self._workers = workers
+
+    def start(self) -> None:
+        """Spawn (and warm up) every worker now, in the background: the caller expands
+        the study and designs meanwhile."""
+        for _ in range(self._workers):
+            self.submit(_ready)
 
     def shutdown(self, wait=True, *, cancel_futures=False):
         if cancel_futures:  # interrupted: stop the workers (queued tasks too)

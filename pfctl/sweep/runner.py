@@ -216,20 +216,28 @@ def run_study(study_path, out=None, workers: int | None = None,
     n = check_budget(study)
     out = Path(out) if out else RESULTS / study.name
     check_writable(out)
-    # One pass validates every scenario (and finds duplicates) before anything is written.
-    kept: list[Scenario] = []
-    order: list[str] = []
-    for sc in iter_scenarios(study):
-        order.append(sc.hash)
-        if n <= KEEP_IN_MEMORY:
-            kept.append(sc)
+    executor = make_executor(workers, scheduler, connect_timeout)
+    start = getattr(executor, "start", None)
+    if start is not None:  # the workers start while the study is expanded
+        start()
+    try:
+        # One pass validates every scenario (and finds duplicates) before anything is
+        # written.
+        kept: list[Scenario] = []
+        order: list[str] = []
+        for sc in iter_scenarios(study):
+            order.append(sc.hash)
+            if n <= KEEP_IN_MEMORY:
+                kept.append(sc)
+        store = ResultStore(out, study.code)
+    except BaseException:
+        executor.shutdown(wait=True, cancel_futures=True)
+        raise
 
     def scenarios():
         return iter(kept) if n <= KEEP_IN_MEMORY else iter_scenarios(study)
 
-    store = ResultStore(out, study.code)
     n_cached = sum(h in store for h in order)
-    executor = make_executor(workers, scheduler, connect_timeout)
     run = _Run(store, executor, on_progress, len(order), n_cached)
     run.on_progress(n_cached, len(order))
     try:
