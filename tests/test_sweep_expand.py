@@ -161,3 +161,35 @@ monte_carlo:
     assert [(s.hash, s.invalid, s.design) for s in blocks] == \
         [(s.hash, s.invalid, s.design) for s in ones]
 
+
+
+@pytest.mark.parametrize("name", ["sweep_small", "sweep_compare", "sweep_current",
+                                  "sweep_mc"])
+def test_recipe_rebuilds_every_scenario_spec_from_its_values(name):
+    """What a worker gets (the study's recipe and a scenario's varied values) builds the
+    expansion's spec exactly: the same model and the same scenario hash (grid axes,
+    variant bundles, Monte Carlo floats)."""
+    from pathlib import Path
+
+    from pfctl.sweep.expand import recipe, scenario_hash
+
+    root = Path(__file__).resolve().parents[1]
+    st = sweep.load_study(root / "configs" / f"{name}.yaml")
+    rec = recipe(st)
+    scs = [sc for sc in sweep.iter_scenarios(st) if sc.spec is not None][:300]
+    assert scs
+    for sc in scs:
+        sp = rec.spec(sc.values)
+        assert sp == sc.spec and scenario_hash(sp, st.code) == sc.hash
+
+
+def test_values_task_refuses_a_spec_that_is_not_the_expansions(tmp_path):
+    """A scenario whose values do not rebuild its hash is an error row, not a result."""
+    from pfctl.sweep import tasks
+    from pfctl.sweep.expand import recipe
+
+    st = sweep.load_study(study_file(tmp_path, SMALL_MC.format(seed=3)))
+    sc = next(sc for sc in sweep.iter_scenarios(st) if sc.spec is not None)
+    vals = dict(sc.values, **{"simulation.plant.D_scale[1]": 1.15})
+    out = tasks.values_task(recipe(st), [vals], [sc.hash], design=None)
+    assert out[0]["status"] == "error" and "not the expansion's" in out[0]["reason"]

@@ -45,7 +45,10 @@ Modules, each one concern (dependencies ``study <- keys <- expand <- tasks``;
 - :mod:`~pfctl.sweep.study`: the study file's models;
 - :mod:`~pfctl.sweep.keys`: dotted spec keys (parse, assign, coerce);
 - :mod:`~pfctl.sweep.expand`: scenarios (lazy), hashes, the size budget;
-- :mod:`~pfctl.sweep.tasks`: design and chunk tasks (what the workers run);
+- :mod:`~pfctl.sweep.tasks`: design and chunk tasks (what the workers run; a chunk is
+  sent as the study's :class:`~pfctl.sweep.expand.Recipe` and the scenarios' varied
+  values, and the worker builds the specs, so that a Dask scheduler holds ~0.1 kB per
+  scenario in flight, not its pickled spec);
 - :mod:`~pfctl.sweep.executors`: inline, local pool, Dask;
 - :mod:`~pfctl.sweep.store`: the resumable store of results and designs;
 - :mod:`~pfctl.sweep.runner`: ``load_study``, ``plan_chunks``, ``run_study``;
@@ -54,7 +57,7 @@ Modules, each one concern (dependencies ``study <- keys <- expand <- tasks``;
 """
 
 from .executors import default_workers, make_executor
-from .expand import Scenario, Study, check_budget, expand, iter_scenarios
+from .expand import Recipe, Scenario, Study, check_budget, expand, iter_scenarios, recipe
 from .keys import FieldKey, assign, coerce, parse_key
 from .runner import load_study, plan_chunks, run_study
 from .store import code_fingerprint
@@ -70,11 +73,11 @@ from .study import (
                     Uniform,
 )
 from .table import read_table
-from .tasks import chunk_task, design_task, failure_metrics, scenario_metrics
+from .tasks import chunk_task, design_task, failure_metrics, scenario_metrics, values_task
 
 __all__ = ["METRICS", "RESULT_COLUMNS", "FieldKey", "GridRange", "LogUniform", "MonteCarlo",
-           "Normal", "PlotSpec", "Scenario", "Study", "StudySpec", "Uniform", "assign",
+           "Normal", "PlotSpec", "Recipe", "Scenario", "Study", "StudySpec", "Uniform", "assign",
            "check_budget", "chunk_task", "code_fingerprint", "coerce", "default_workers",
            "design_task", "expand", "failure_metrics", "iter_scenarios", "load_study",
-           "make_executor", "parse_key", "plan_chunks", "read_table", "run_study",
-           "scenario_metrics"]
+           "make_executor", "parse_key", "plan_chunks", "read_table", "recipe", "run_study",
+           "scenario_metrics", "values_task"]

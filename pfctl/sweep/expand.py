@@ -260,6 +260,51 @@ def _sample(index: int, data: dict, vals: dict, code: str, start: bool = True) -
     return Scenario(index, vals, spec, scenario_hash(spec, code), design_hash(spec, code))
 
 
+@dataclass(frozen=True)
+class Recipe:
+    """How a scenario's spec is made from its varied values (:attr:`Scenario.values`):
+    the base spec's data with the study's fixed ``set`` overrides, then the grid axes'
+    and the Monte Carlo parameters' values assigned, as :func:`iter_scenarios` does. A
+    chunk task carries one recipe and the scenarios' values (~0.1 kB each) instead of
+    their validated specs, and the worker builds the specs (:meth:`spec`)."""
+
+    fixed: dict
+    axes: tuple
+    """The grid axes in order: :class:`~pfctl.sweep.keys.FieldKey` or
+    :class:`VariantAxis`."""
+    mc: tuple[FieldKey, ...]
+    code: str
+
+    def spec(self, values: dict) -> Spec:
+        """The spec of the scenario with these ``values`` (validated; the expansion has
+        checked the scenario already)."""
+        data = _tree_copy(self.fixed)
+        for p in self.axes:
+            v = values[p.key]
+            if isinstance(p, VariantAxis):
+                for q, x in p.bundles[p.names.index(v)]:
+                    assign(data, q, x)
+            else:
+                assign(data, p, v)
+        for p in self.mc:
+            assign(data, p, float(values[p.key]))
+        return Spec.model_validate(data)
+
+
+def recipe(study: Study) -> Recipe:
+    """The :class:`Recipe` of a study's scenarios (SpecError for invalid keys or fixed
+    values, as :func:`iter_scenarios`)."""
+    src = str(study.source)
+    base = study.base.model_dump()
+    sets, axes, mc = _keys(study, base)
+    fixed = copy.deepcopy(base)
+    for p, v in sets:
+        assign(fixed, p, v)
+    if sets:
+        _validate(fixed, "set", src, {p.key: v for p, v in sets})
+    return Recipe(fixed, tuple(p for p, _ in axes), tuple(mc), study.code)
+
+
 def iter_scenarios(study: Study) -> Iterator[Scenario]:
     """The scenarios of a study, in order, one at a time: grid points (first axis
     slowest), and at each grid point the Monte Carlo samples. Invalid keys and fixed

@@ -16,12 +16,12 @@ from pathlib import Path
 from ..errors import SpecError
 from ..io.rundirs import RESULTS, check_writable
 from .executors import make_executor
-from .expand import Scenario, Study, check_budget, iter_scenarios, study_error_text
+from .expand import Scenario, Study, check_budget, iter_scenarios, recipe, study_error_text
 from .store import ResultStore, code_fingerprint
 from .study import METRICS, StudySpec
 from .summary import compare_summary
 from .table import table_row, write_summary, write_table
-from .tasks import chunk_task, design_task, failure_metrics
+from .tasks import design_task, failure_metrics, values_task
 
 KEEP_IN_MEMORY = 10_000
 """Studies up to this many scenarios are expanded once and kept; bigger ones are expanded
@@ -102,8 +102,9 @@ def plan_chunks(scenarios: Iterable[Scenario], done, batch_size: int,
 class _Run:
     """The state of one run: designs known, chunks waiting for a design, tasks in flight."""
 
-    def __init__(self, store: ResultStore, executor, on_progress, total: int, done: int):
-        self.store, self.ex = store, executor
+    def __init__(self, store: ResultStore, executor, on_progress, total: int, done: int,
+                 recipe=None):
+        self.store, self.ex, self.recipe = store, executor, recipe
         self.on_progress = on_progress or (lambda done, total: None)
         self.total, self.done = total, done
         self.designs: dict[str, object] = {}
@@ -159,8 +160,8 @@ class _Run:
     def submit_ready(self) -> None:
         while self.ready and len(self.inflight) < self.ex.capacity:
             ch = self.ready.popleft()
-            fut = self.ex.submit(chunk_task, [s.spec for s in ch.scenarios],
-                                 self.designs[ch.design])
+            fut = self.ex.submit(values_task, self.recipe, [s.values for s in ch.scenarios],
+                                 [s.hash for s in ch.scenarios], self.designs[ch.design])
             self.inflight[fut] = ("chunk", ch.design, ch)
 
     def collect(self) -> None:
@@ -230,6 +231,7 @@ def run_study(study_path, out=None, workers: int | None = None,
             if n <= KEEP_IN_MEMORY:
                 kept.append(sc)
         store = ResultStore(out, study.code)
+        rec = recipe(study)
     except BaseException:
         executor.shutdown(wait=True, cancel_futures=True)
         raise
@@ -238,7 +240,7 @@ def run_study(study_path, out=None, workers: int | None = None,
         return iter(kept) if n <= KEEP_IN_MEMORY else iter_scenarios(study)
 
     n_cached = sum(h in store for h in order)
-    run = _Run(store, executor, on_progress, len(order), n_cached)
+    run = _Run(store, executor, on_progress, len(order), n_cached, rec)
     run.on_progress(n_cached, len(order))
     try:
         run.run(plan_chunks(scenarios(), store, study.spec.batch_size))

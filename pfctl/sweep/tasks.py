@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import InfeasibleError
 from ..spec import Spec
-from .expand import canonical_json
+from .expand import Recipe, canonical_json, scenario_hash
 from .study import CAPTURE_LEVEL, RESULT_COLUMNS, STEADY_WINDOW
 
 
@@ -196,4 +196,30 @@ def chunk_task(specs: list[Spec], design) -> list[dict]:
             out.append(scenario_metrics(s, design, tr, dchecks(s)))
         except Exception as exc:  # noqa: BLE001
             out.append(failure_metrics("error", f"verify: {type(exc).__name__}: {exc}"))
+    return out
+
+
+def values_task(recipe: Recipe, values: list[dict], hashes: list[str], design) -> list[dict]:
+    """:func:`chunk_task` of scenarios given by their varied values: what the runner sends
+    (a recipe and ~0.1 kB per scenario instead of ~1.5 kB of pickled spec, which a Dask
+    scheduler holds for every task in flight). The worker builds each spec
+    (:meth:`pfctl.sweep.expand.Recipe.spec`) and checks that it hashes to the scenario's
+    hash (the expansion's spec); a mismatch is an error row, never another scenario's
+    result."""
+    specs, where, out = [], [], [None] * len(values)
+    for i, (v, h) in enumerate(zip(values, hashes)):
+        try:
+            sp = recipe.spec(v)
+            ok = scenario_hash(sp, recipe.code) == h
+        except Exception as exc:  # noqa: BLE001 - one row, not the chunk
+            out[i] = failure_metrics("error", f"worker spec: {type(exc).__name__}: {exc}")
+            continue
+        if not ok:
+            out[i] = failure_metrics("error", "worker spec: the spec built from the "
+                                     "scenario's values is not the expansion's (hash)")
+            continue
+        specs.append(sp)
+        where.append(i)
+    for i, res in zip(where, chunk_task(specs, design) if specs else []):
+        out[i] = res
     return out
