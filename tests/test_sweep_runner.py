@@ -70,6 +70,9 @@ grid:
     # divergence: heading away from the circle, |y1| passes the limit
     assert away["status"] == "diverged" and "exceeded 352 m" in away["reason"]
     assert away["verify_status"] == "fail"
+    # the first failing check is named (a check of verify's), none on a row that passes
+    assert away["failed_check"] != ""
+    assert (ok["failed_check"] == "") == (ok["verify_status"] != "fail")
     # infeasible design: both of its scenarios are rows with the reason
     for psi in ("0.0", "180.0"):
         r = by[("0.001", psi)]

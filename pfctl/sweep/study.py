@@ -40,9 +40,10 @@ of the linearized loop evaluated on the samples, sound up to their sampling) [m]
 ratios ``linear_bound_ratio = y1_linear_bound / tail_abs_y1`` and ``tail_bound_ratio =
 y1_tail_bound / tail_abs_y1`` [-] (1 is tight; below 1 the bound is violated)."""
 
-RESULT_COLUMNS = ("status", "reason", *METRICS, "v1_check", "verify_status", "t_end",
-                  "nfev")
-"""The result columns of every row, after the varied values."""
+RESULT_COLUMNS = ("status", "reason", *METRICS, "v1_check", "verify_status",
+                  "failed_check", "t_end", "nfev")
+"""The result columns of every row, after the varied values; ``failed_check`` names the
+first check (in verify's order) that failed a ``fail`` row (empty otherwise)."""
 
 STUDY_TAGS = frozenset({"list", "range", "uniform", "normal", "log_uniform"})
 """Union tags of the study models that pydantic puts into error locations."""

@@ -117,7 +117,7 @@ def scenario_metrics(spec: Spec, design, traj, design_checks) -> dict:
     and spec at full resolution (computed once per design); the trajectory checks come
     from ``verify_run`` on the in-memory results.
     """
-    from ..verify import overall, verify_run
+    from ..verify import FAIL, overall, verify_run
 
     checks = verify_run(_coarse(spec), design, traj.data, traj.attrs, run_only=True,
                         trusted=True)
@@ -150,7 +150,9 @@ def scenario_metrics(spec: Spec, design, traj, design_checks) -> dict:
                 peak_force_over_capacity=perf["peak_force_over_capacity"],
                 time_saturated=perf["time_saturated"], v1dot_margin=margin, **bounds,
                 v1_check=v1.status if v1 is not None else None,
-                verify_status=overall(checks), t_end=float(data["t"][-1]) if len(data["t"])
+                verify_status=overall(checks),
+                failed_check=next((c.name for c in checks if c.status == FAIL), None),
+                t_end=float(data["t"][-1]) if len(data["t"])
                 else 0.0, nfev=int(traj.attrs.get("integrator_nfev", 0)))
 
 
