@@ -12,6 +12,17 @@ from pathlib import Path
 import numpy as np
 
 
+def prewarm() -> None:
+    """Import what the figures need and build matplotlib's mathtext grammar (the log
+    axes' tick labels, ~0.15 s once per process): :func:`pfctl.sweep.run_study` calls it
+    in a thread while the workers run, so that the figures at the end only draw."""
+    from matplotlib.backends import backend_agg  # noqa: F401
+    from matplotlib.figure import Figure  # noqa: F401
+    from matplotlib.mathtext import MathTextParser
+
+    MathTextParser("agg").parse(r"$10^{-1}$", dpi=72)
+
+
 def _text(v) -> str:
     from ..sweep.table import text
 

@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
@@ -210,7 +211,7 @@ def run_study(study_path, out=None, workers: int | None = None,
     ``on_progress(done, total)`` is called with the scenarios done so far (stored ones
     first). Returns a summary: counts, wall time, the files written.
     """
-    from ..plots.study import write_plots
+    from ..plots.study import prewarm, write_plots
 
     t0 = time.perf_counter()
     study = load_study(study_path)
@@ -239,6 +240,10 @@ def run_study(study_path, out=None, workers: int | None = None,
     def scenarios():
         return iter(kept) if n <= KEEP_IN_MEMORY else iter_scenarios(study)
 
+    # matplotlib's import and mathtext grammar while the workers run (a core is idle
+    # during the design): the figures at the end only draw
+    warm = threading.Thread(target=prewarm, name="pfctl-plots-prewarm", daemon=True)
+    warm.start()
     n_cached = sum(h in store for h in order)
     run = _Run(store, executor, on_progress, len(order), n_cached, rec)
     run.on_progress(n_cached, len(order))
@@ -254,6 +259,7 @@ def run_study(study_path, out=None, workers: int | None = None,
     def rows():
         return (table_row(store.get(h)) for h in order)
 
+    warm.join()
     files = write_table(out, study, rows)
     plot_rows = _plot_rows(study, rows())
     files += write_plots(out, study, plot_rows)
