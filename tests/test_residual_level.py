@@ -110,3 +110,29 @@ def test_narrow_peaks_equal_the_reference():
     for args in _hard_cases(200, 3, closest=-6):
         assert residual_level(*args) == pytest.approx(_reference(*args), rel=1e-9,
                                                       abs=0.0), args
+
+
+def test_compiled_search_is_the_vectorized_one_to_the_last_bit(monkeypatch):
+    """The sweep workers' compiled search (verify.residual_jit) gives the numpy search's
+    level bit for bit, with and without the cross term, and on the coarse=1 scan."""
+    from pfctl.kernel_jit import available
+    from pfctl.verify import residual_jit
+
+    if not available():
+        pytest.skip("numba is not installed")
+    rng = np.random.default_rng(7)
+    cases = []
+    for i in range(400):
+        b1, lam = 10 ** rng.uniform(-4, 0, 2)
+        a1 = rng.uniform(0, 1.95) * np.sqrt(b1 * lam) * (i % 2)
+        a0, c1 = 10 ** rng.uniform(-5, 1, 2)
+        cases.append((b1, lam, a1, a0, c1, 0.5, 10 ** rng.uniform(-2, 2)))
+    cases.append((0.02, 0.3, 0.0, 0.0, 0.05, 0.5, 1.0))  # no a0: the peak at a ray's end
+    got = {}
+    for on in (False, True):
+        monkeypatch.setattr(residual_jit, "active", lambda on=on: on)
+        got[on] = [residual_level(*c) for c in cases] + [
+            residual_level(*cases[0], coarse=1), residual_level(*cases[1], n=2001)]
+    assert got[True] == got[False]
+    # and the search is not trivially constant: the levels span decades
+    assert max(got[True]) / min(got[True]) > 1e3

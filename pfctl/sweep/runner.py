@@ -150,13 +150,22 @@ class _Run:
         first = dh not in self.waiting
         self.waiting.setdefault(dh, []).append(ch)
         if first:
-            c = self.store.cached_design(dh)
-            if c is not None:
-                self.cached += 1
-                self.design_known(dh, *c)
-            else:
-                spec = ch.scenarios[0].spec
-                self.inflight[self.ex.submit(design_task, spec)] = ("design", dh, spec)
+            self._design(dh, ch.scenarios[0].spec)
+
+    def prefetch(self, dh: str, spec) -> None:
+        """Start the design ``dh`` of ``spec`` before any chunk of it is planned (the
+        study's first scenario's, while the rest of the study is expanded)."""
+        if dh not in self.designs and dh not in self.waiting:
+            self.waiting[dh] = []
+            self._design(dh, spec)
+
+    def _design(self, dh: str, spec) -> None:
+        c = self.store.cached_design(dh)
+        if c is not None:
+            self.cached += 1
+            self.design_known(dh, *c)
+        else:
+            self.inflight[self.ex.submit(design_task, spec)] = ("design", dh, spec)
 
     def submit_ready(self) -> None:
         while self.ready and len(self.inflight) < self.ex.capacity:
@@ -223,16 +232,19 @@ def run_study(study_path, out=None, workers: int | None = None,
     if start is not None:  # the workers start while the study is expanded
         start()
     try:
+        store = ResultStore(out, study.code)
+        run = _Run(store, executor, on_progress, 0, 0, recipe(study))
         # One pass validates every scenario (and finds duplicates) before anything is
-        # written.
+        # written; the first scenario's design starts meanwhile (nothing is written
+        # before the expansion has passed: a design is stored when collected).
         kept: list[Scenario] = []
         order: list[str] = []
         for sc in iter_scenarios(study):
             order.append(sc.hash)
             if n <= KEEP_IN_MEMORY:
                 kept.append(sc)
-        store = ResultStore(out, study.code)
-        rec = recipe(study)
+            if len(order) == 1 and sc.spec is not None:
+                run.prefetch(sc.design, sc.spec)
     except BaseException:
         executor.shutdown(wait=True, cancel_futures=True)
         raise
@@ -245,7 +257,8 @@ def run_study(study_path, out=None, workers: int | None = None,
     warm = threading.Thread(target=prewarm, name="pfctl-plots-prewarm", daemon=True)
     warm.start()
     n_cached = sum(h in store for h in order)
-    run = _Run(store, executor, on_progress, len(order), n_cached, rec)
+    run.total = len(order)
+    run.done = n_cached
     run.on_progress(n_cached, len(order))
     try:
         run.run(plan_chunks(scenarios(), store, study.spec.batch_size))

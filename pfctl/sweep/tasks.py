@@ -40,8 +40,10 @@ def warm_up() -> None:
     """Import the modules a task needs, once per worker process (pool initializer)."""
     from .. import ode_jit, simulate, verify  # noqa: F401
     from ..design import synthesis  # noqa: F401
+    from ..verify import residual_jit
 
     ode_jit.warm()  # numba's on-disk cache: ~0.5 s once per worker
+    residual_jit.warm()
 
 
 def design_task(spec: Spec):

@@ -72,6 +72,12 @@ def _unit(points: int) -> np.ndarray:
     return u
 
 
+def _compiled() -> bool:
+    from .residual_jit import active
+
+    return active()
+
+
 def residual_level(b1, lam, a1, a0, c1, cx, cz, n=20001, stages: int = 7,
                    points: int = 33, coarse: int = 10) -> float:
     """Largest ``V1 = cx X^2 + cz Z^2`` where ``-b1 X^2 - lam Z^2 + a1 X Z + a0 Z + c1 X >= 0``
@@ -88,6 +94,10 @@ def residual_level(b1, lam, a1, a0, c1, cx, cz, n=20001, stages: int = 7,
     ``2 coarse + 1`` rays around that one: the same ray as a scan of all ``n`` unless two
     separate peaks are within the coarse grid's error of each other (not met on the
     tested cases; ``coarse=1`` scans every ray).
+
+    Where numba is loaded (the sweep's workers) the same search runs compiled
+    (:mod:`.residual_jit`: the same level to the last bit, without numpy's per-call
+    overhead).
     """
     if b1 <= 0 or lam <= 0 or a1 >= 2 * np.sqrt(b1 * lam):
         return float("inf")
@@ -100,6 +110,11 @@ def residual_level(b1, lam, a1, a0, c1, cx, cz, n=20001, stages: int = 7,
         return rho * rho * (k_x * c2 + k_z * s2)
 
     c, s, th, cs, c2, s2 = _rays(n)
+    if _compiled() and all(map(math.isfinite, (k_cs, k_s, k_c, k_x, k_z))):
+        from .residual_jit import search
+
+        return float(search(k_cs, k_s, k_c, k_x, k_z, c, s, th, cs, c2, s2, coarse, stages,
+                            _unit(points)))
     if coarse > 1 and (n - 1) % coarse == 0:
         jc = coarse * int(np.argmax(levels(*_rays_every(n, coarse))))
         i0, i1 = max(jc - coarse, 0), min(jc + coarse, n - 1) + 1
