@@ -63,3 +63,42 @@ def test_design_task_stores_the_envelope_search_with_the_same_envelope():
     searched = envelope.envelope_of(bare, spec, use_stored=False)
     stored = envelope.envelope_of(d, spec)
     assert stored.to_dict() == searched.to_dict()
+
+
+@pytest.mark.slow
+def test_trusted_in_memory_verify_equals_the_recomputing_one():
+    """verify_run(trusted=True), the sweep's in-memory path (recorded signals used as they
+    are, the start's closest point from the run's s[0]), gives every check of the
+    recomputing verify_run exactly, the envelope block too; only "recorded signals" says
+    that it trusted them. A trajectory whose states were edited still fails the
+    independent "closed-loop solution" check on the trusted path."""
+    import numpy as np
+
+    from pfctl.design.synthesis import synthesize
+    from pfctl.simulate import simulate_many
+    from pfctl.verify import verify_run
+
+    st = sweep.load_study(ROOT / "configs" / "sweep_mc.yaml")
+    specs = []
+    for sc in sweep.expand(st)[:3]:
+        data = sc.spec.model_dump()
+        data["simulation"]["t_final"] = 120.0
+        data["verify"]["envelope"] = True
+        specs.append(type(sc.spec).model_validate(data))
+    d = synthesize(specs[0])
+    for s, tr in zip(specs, simulate_many(specs, d, compiled=True)):
+        full = verify_run(s, d, tr.data, tr.attrs, run_only=True)
+        trusted = verify_run(s, d, tr.data, tr.attrs, run_only=True, trusted=True)
+        assert [c.name for c in full] == [c.name for c in trusted]
+        for a, b in zip(full, trusted):
+            if a.name == "recorded signals":
+                assert b.status == "pass" and b.detail == {"trusted": True}
+            else:
+                assert a.to_dict() == b.to_dict(), a.name
+        assert {c.name for c in trusted} >= {"envelope", "closed-loop solution"}
+    data = dict(tr.data)
+    eta = np.array(data["eta"], float)
+    eta[len(eta) // 2, 0] += 1.0  # a 1 m edit of one position
+    data["eta"] = eta
+    by = {c.name: c for c in verify_run(s, d, data, tr.attrs, run_only=True, trusted=True)}
+    assert by["closed-loop solution"].status == "fail"
