@@ -96,6 +96,15 @@ def test_trusted_in_memory_verify_equals_the_recomputing_one():
             else:
                 assert a.to_dict() == b.to_dict(), a.name
         assert {c.name for c in trusted} >= {"envelope", "closed-loop solution"}
+        # the current's phi_dot term from the recorded path errors: path_errors' numbers
+        from pfctl.build import build
+        from pfctl.verify.run import current_phi_dot_mismatch
+
+        m = build(s)
+        sim = dict(tr.data, kappa=m.path.curvature(tr.data["s"]))
+        assert s.simulation.plant.current.speed > 0
+        assert current_phi_dot_mismatch(s, sim, m.guidance, m.path, recorded=True) == \
+            current_phi_dot_mismatch(s, sim, m.guidance, m.path)
     data = dict(tr.data)
     eta = np.array(data["eta"], float)
     eta[len(eta) // 2, 0] += 1.0  # a 1 m edit of one position

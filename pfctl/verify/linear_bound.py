@@ -119,7 +119,11 @@ def peak_gains(A, B, groups, row: int = 1) -> np.ndarray:
     vals = (rows[:-1] @ EkB.transpose(1, 0, 2).reshape(A.shape[0], -1)).reshape(
         -1, B.shape[1])
     vals = np.vstack([vals, rows[-1] @ B])
-    a = np.column_stack([np.linalg.norm(vals[:, g], axis=1) for g in groups])
+    # the 2-norm of each group, as np.linalg.norm(vals[:, g], axis=1) computes it
+    # (sqrt of the sum of squares; one square per element), without its per-call overhead
+    sq = vals * vals
+    a = np.column_stack([np.sqrt(sq[:, g[0]]) if len(g) == 1 else
+                         np.sqrt(np.add.reduce(sq[:, g], axis=1)) for g in groups])
     return dt * (a[1:-1].sum(axis=0) + 0.5 * (a[0] + a[-1]))
 
 

@@ -47,9 +47,13 @@ def heading_branch(sim: dict) -> float | None:
     return float(xc[0, 1])
 
 
-def current_phi_dot_mismatch(spec, sim: dict, law: KinematicLaw, path) -> float:
+def current_phi_dot_mismatch(spec, sim: dict, law: KinematicLaw, path,
+                             recorded: bool = False) -> float:
     """Largest ``|dr_d/dx . (R(psi_c)^T V_c, 0)|`` on the run: the part of the true
-    ``phi_dot`` the controller misses because it does not know the current [rad/s^2]."""
+    ``phi_dot`` the controller misses because it does not know the current [rad/s^2].
+    ``recorded``: the path errors, ``psi_c`` and ``kappa`` are taken from ``sim``
+    (``errors``, ``path_heading``, ``kappa``: signals recomputed or trusted, the same
+    :func:`pfctl.guidance.path_errors` at the same states) instead of evaluated again."""
     from .. import ad
     from ..guidance import path_errors
 
@@ -57,8 +61,13 @@ def current_phi_dot_mismatch(spec, sim: dict, law: KinematicLaw, path) -> float:
     if c.speed == 0:
         return 0.0
     Vc = c.speed * np.array([np.cos(c.direction), np.sin(c.direction)])
-    s1, y1, psi_f, psi_c, kappa = path_errors(sim["eta"], sim["s"], path,
-                                              heading_branch(sim))
+    if recorded:
+        err = np.asarray(sim["errors"], float)
+        s1, y1, psi_f = err[:, 0], err[:, 1], err[:, 2]
+        psi_c, kappa = np.asarray(sim["path_heading"], float), np.asarray(sim["kappa"])
+    else:
+        s1, y1, psi_f, psi_c, kappa = path_errors(sim["eta"], sim["s"], path,
+                                                  heading_branch(sim))
     cs, sn = np.cos(psi_c), np.sin(psi_c)
     ds1 = cs * Vc[0] + sn * Vc[1]
     dy1 = -sn * Vc[0] + cs * Vc[1]
@@ -173,7 +182,8 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
 
         checks.extend(check_current(spec, design, sim, attrs))
     else:
-        attrs["current_phi_dot_max"] = current_phi_dot_mismatch(spec, sim, law, model.path)
+        attrs["current_phi_dot_max"] = current_phi_dot_mismatch(spec, sim, law, model.path,
+                                                                recorded=True)
         checks.append(check_trajectory(sim, attrs, design, spec, A_of_theta, grid,
                                        B_of_theta))
     if attrs["thrust_lag"] and ves.thrusters is not None:
