@@ -111,3 +111,28 @@ def test_trusted_in_memory_verify_equals_the_recomputing_one():
     data["eta"] = eta
     by = {c.name: c for c in verify_run(s, d, data, tr.attrs, run_only=True, trusted=True)}
     assert by["closed-loop solution"].status == "fail"
+
+
+@pytest.mark.slow
+def test_rows_with_the_envelope_check_deferred_equal_the_rows_in_place():
+    """A chunk run on the synthesis alone (the envelope level still being searched) and
+    completed by finish_envelope once the design is whole gives the rows of a chunk run
+    on the whole design, bit for bit; without its envelope check a row would differ
+    only in what that check decides."""
+    from dataclasses import replace
+
+    st = sweep.load_study(ROOT / "configs" / "sweep_mc.yaml")
+    specs = []
+    for sc in sweep.expand(st)[:3]:
+        data = sc.spec.model_dump()
+        data["simulation"]["t_final"] = 120.0
+        specs.append(type(sc.spec).model_validate(data))
+    synth, failure = tasks.synth_task(specs[0])
+    extra, failure2 = tasks.envelope_task(synth, specs[0])
+    assert failure is None and failure2 is None and "envelope_limits" in extra
+    whole = replace(synth, attrs={**synth.attrs, **extra})
+    in_place = tasks.chunk_task(specs, whole)
+    rows, inputs = tasks.chunk_task(specs, synth, defer_envelope=True)
+    assert all(i is not None for i in inputs)
+    done = [tasks.finish_envelope(s, whole, r, i) for s, r, i in zip(specs, rows, inputs)]
+    assert done == in_place

@@ -11,7 +11,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from ..errors import SpecError
@@ -22,7 +22,7 @@ from .store import ResultStore, code_fingerprint
 from .study import METRICS, StudySpec
 from .summary import compare_summary
 from .table import table_row, write_summary, write_table
-from .tasks import design_task, failure_metrics, values_task
+from .tasks import envelope_rows_task, envelope_task, failure_metrics, synth_task, values_task
 
 KEEP_IN_MEMORY = 10_000
 """Studies up to this many scenarios are expanded once and kept; bigger ones are expanded
@@ -101,7 +101,15 @@ def plan_chunks(scenarios: Iterable[Scenario], done, batch_size: int,
 
 
 class _Run:
-    """The state of one run: designs known, chunks waiting for a design, tasks in flight."""
+    """The state of one run: designs known, chunks waiting for a design, tasks in flight.
+
+    A design is solved in two tasks, the synthesis (:func:`~.tasks.synth_task`), then the
+    envelope's level search (:func:`~.tasks.envelope_task`). While the level is searched
+    on one worker, the other workers already run chunks on the synthesis alone with the
+    envelope check deferred (it is verify's last check, and the only one that needs the
+    level); their rows are completed by :func:`~.tasks.envelope_rows_task` once the
+    design is whole, and stored only then (a chunk is stored whole or not at all).
+    """
 
     def __init__(self, store: ResultStore, executor, on_progress, total: int, done: int,
                  recipe=None):
@@ -115,6 +123,8 @@ class _Run:
         self.inflight: dict = {}
         self.new = 0
         self.solved = self.cached = 0
+        self.deferred: dict[str, list] = {}
+        """Design hash -> chunks run with the envelope check deferred, waiting for it."""
 
     @property
     def held(self) -> int:
@@ -165,13 +175,35 @@ class _Run:
             self.cached += 1
             self.design_known(dh, *c)
         else:
-            self.inflight[self.ex.submit(design_task, spec)] = ("design", dh, spec)
+            self.inflight[self.ex.submit(synth_task, spec)] = ("synth", dh, spec)
+
+    def _chunk_args(self, ch: Chunk) -> tuple:
+        return (self.recipe, [s.values for s in ch.scenarios], [s.hash for s in ch.scenarios])
+
+    def _start_deferred(self, dh: str, synth) -> None:
+        """Chunks of ``dh`` on the synthesis alone, one per worker but the one that
+        searches the envelope level."""
+        todo = self.waiting.get(dh, [])
+        for _ in range(max(1, self.ex.capacity // 2 - 1)):
+            if not todo:
+                return
+            ch = todo.pop(0)
+            fut = self.ex.submit(values_task, *self._chunk_args(ch), synth, True)
+            self.inflight[fut] = ("deferred", dh, ch)
+
+    def _complete(self, dh: str, ch: Chunk, rows: list, inputs: list) -> None:
+        """A deferred chunk whose design is known: its envelope checks, or the failure."""
+        if self.designs[dh] is None:
+            self.finish(ch, [failure_metrics(*self.failures[dh]) for _ in ch.scenarios])
+            return
+        fut = self.ex.submit(envelope_rows_task, *self._chunk_args(ch), self.designs[dh],
+                             rows, inputs)
+        self.inflight[fut] = ("chunk", dh, ch)
 
     def submit_ready(self) -> None:
         while self.ready and len(self.inflight) < self.ex.capacity:
             ch = self.ready.popleft()
-            fut = self.ex.submit(values_task, self.recipe, [s.values for s in ch.scenarios],
-                                 [s.hash for s in ch.scenarios], self.designs[ch.design])
+            fut = self.ex.submit(values_task, *self._chunk_args(ch), self.designs[ch.design])
             self.inflight[fut] = ("chunk", ch.design, ch)
 
     def collect(self) -> None:
@@ -179,10 +211,30 @@ class _Run:
         for fut in fin:
             kind, dh, what = self.inflight.pop(fut)
             res = fut.result()
-            if kind == "design":
+            if kind == "synth":
                 d, failure = res
+                if d is None:
+                    self.solved += 1
+                    self.design_known(dh, self.store.put_design(dh, what, d, failure),
+                                      failure)
+                    continue
+                fut = self.ex.submit(envelope_task, d, what)
+                self.inflight[fut] = ("attrs", dh, (what, d))
+                self._start_deferred(dh, self.store.roundtrip_design(dh, what, d))
+            elif kind == "attrs":
+                (spec, d), (extra, failure) = what, res
                 self.solved += 1
-                self.design_known(dh, self.store.put_design(dh, what, d, failure), failure)
+                full = None if failure else (replace(d, attrs={**d.attrs, **extra})
+                                             if extra else d)
+                self.design_known(dh, self.store.put_design(dh, spec, full, failure),
+                                  failure)
+                for ch, rows, inputs in self.deferred.pop(dh, []):
+                    self._complete(dh, ch, rows, inputs)
+            elif kind == "deferred":
+                if dh in self.designs:
+                    self._complete(dh, what, *res)
+                else:
+                    self.deferred.setdefault(dh, []).append((what, *res))
             else:
                 self.finish(what, res)
 

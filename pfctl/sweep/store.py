@@ -154,6 +154,18 @@ class ResultStore:
             return None, (fail.get("status", "infeasible"), fail.get("reason", ""))
         return None
 
+    def roundtrip_design(self, dh: str, spec, design):
+        """``design`` as :meth:`put_design` would give it back (written and read), without
+        storing it: a synthesis whose envelope level is still being searched."""
+        from ..io import hdf5
+
+        target = self.out / "designs" / f"{dh}.synthesis.h5"
+        try:
+            hdf5.write_design(target, design, spec_yaml(spec))
+            return hdf5.read_design(target)[0]
+        finally:
+            target.unlink(missing_ok=True)
+
     def put_design(self, dh: str, spec, design, failure):
         """Store a design (returned as read back: every scenario uses the stored design)
         or its failure (returns None)."""

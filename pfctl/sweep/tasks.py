@@ -56,16 +56,38 @@ def design_task(spec: Spec):
     level, the same level."""
     from dataclasses import replace
 
-    from .. import envelope
+    d, failure = synth_task(spec)
+    if d is None:
+        return d, failure
+    extra, failure = envelope_task(d, spec)
+    if failure is not None:
+        return None, failure
+    return (replace(d, attrs={**d.attrs, **extra}) if extra else d), None
+
+
+def synth_task(spec: Spec):
+    """The first half of :func:`design_task`: the synthesis alone, ``(Design, None)`` or
+    ``(None, (status, reason))``. The runner starts a chunk on it (the envelope check
+    deferred) while :func:`envelope_task` searches the level on another worker."""
     from ..design.synthesis import synthesize
 
     try:
-        d = synthesize(spec)
-        extra = envelope.design_attrs(d, spec)
-        return (replace(d, attrs={**d.attrs, **extra}) if extra else d), None
+        return synthesize(spec), None
     except InfeasibleError as exc:
         return None, ("infeasible", str(exc))
     except Exception as exc:  # a failed design is a row, not a crash of the study
+        return None, ("error", f"design: {type(exc).__name__}: {exc}")
+
+
+def envelope_task(design, spec: Spec):
+    """The second half of :func:`design_task`: the envelope's level limits of a
+    synthesized design (:func:`pfctl.envelope.design_attrs`), ``(attrs, None)`` or
+    ``(None, (status, reason))``."""
+    from .. import envelope
+
+    try:
+        return envelope.design_attrs(design, spec), None
+    except Exception as exc:  # noqa: BLE001 - a failed design is a row
         return None, ("error", f"design: {type(exc).__name__}: {exc}")
 
 
@@ -112,17 +134,23 @@ def tail_ratios(t, y1, bounds: dict) -> dict:
                 tail_bound_ratio=ratio(bounds.get("y1_tail_bound")))
 
 
-def scenario_metrics(spec: Spec, design, traj, design_checks) -> dict:
+ENVELOPE_SIGNALS = ("t", "V1", "thrust", "saturated")
+"""What the deferred envelope check reads of a run (:func:`finish_envelope`)."""
+
+
+def scenario_metrics(spec: Spec, design, traj, design_checks, envelope: bool = True
+                     ) -> dict:
     """The result columns of one simulated scenario, from :func:`verify_run`.
 
     ``design_checks``: the run-independent checks of :func:`verify_run` for this design
     and spec at full resolution (computed once per design); the trajectory checks come
-    from ``verify_run`` on the in-memory results.
+    from ``verify_run`` on the in-memory results. ``envelope=False``: without the envelope
+    check (the last one), which :func:`finish_envelope` adds later.
     """
     from ..verify import FAIL, overall, verify_run
 
     checks = verify_run(_coarse(spec), design, traj.data, traj.attrs, run_only=True,
-                        trusted=True)
+                        trusted=True, envelope=envelope)
     names = {c.name for c in design_checks}
     checks = list(design_checks) + [c for c in checks if c.name not in names]
     by = {c.name: c for c in checks}
@@ -164,11 +192,16 @@ def failure_metrics(status: str, reason: str) -> dict:
     return out
 
 
-def chunk_task(specs: list[Spec], design) -> list[dict]:
+def chunk_task(specs: list[Spec], design, defer_envelope: bool = False):
     """Simulate (batched) and verify scenarios that share ``design``; one result per spec.
 
     A failure of the batch falls back to one scenario at a time, so that one bad scenario
     is one failed row.
+
+    ``defer_envelope``: ``design`` is the synthesis alone (its envelope level is being
+    searched elsewhere); the rows lack the envelope check and ``(rows, inputs)`` is
+    returned, ``inputs`` per row what :func:`finish_envelope` needs of the run (None for
+    an error row).
     """
     from ..simulate import simulate
     from ..verify import verify_run
@@ -191,39 +224,94 @@ def chunk_task(specs: list[Spec], design) -> list[dict]:
                 trajs.append(simulate(s, design))
             except Exception as exc:  # noqa: BLE001
                 trajs.append(exc)
-    out = []
+    out: list[dict] = []
+    inputs: list[dict | None] = []
     for s, tr in zip(specs, trajs):
+        inputs.append(None)
         if isinstance(tr, Exception):
             out.append(failure_metrics("error", f"simulate: {type(tr).__name__}: {tr}"))
             continue
         try:
-            out.append(scenario_metrics(s, design, tr, dchecks(s)))
+            out.append(scenario_metrics(s, design, tr, dchecks(s),
+                                        envelope=not defer_envelope))
         except Exception as exc:  # noqa: BLE001
             out.append(failure_metrics("error", f"verify: {type(exc).__name__}: {exc}"))
-    return out
+            continue
+        if defer_envelope and s.verify.envelope:
+            inputs[-1] = dict({k: tr[k] for k in ENVELOPE_SIGNALS},
+                              s_start=float(tr["s"][0]) if len(tr["s"]) else None)
+    return (out, inputs) if defer_envelope else out
 
 
-def values_task(recipe: Recipe, values: list[dict], hashes: list[str], design) -> list[dict]:
+def finish_envelope(spec: Spec, design, row: dict, run: dict | None) -> dict:
+    """A row of a chunk run with the envelope check deferred, completed with it now that
+    ``design`` carries its envelope level: the check of :func:`verify_run`, on the same
+    signals (``run``: :data:`ENVELOPE_SIGNALS` of the trajectory, the start's closest
+    point its ``s[0]`` = the spec's), and ``verify_status`` / ``failed_check`` as if it
+    had been run in place (it is verify's last check)."""
+    from ..verify import FAIL, Status
+    from ..verify.run import check_envelope
+
+    if run is None:
+        return row
+    sim = dict(run)
+    s_start = sim.pop("s_start")
+    try:
+        c = check_envelope(_coarse(spec), design, sim, s_start=s_start)
+    except Exception as exc:  # noqa: BLE001 - as chunk_task's verify failure
+        return failure_metrics("error", f"verify: {type(exc).__name__}: {exc}")
+    row = dict(row)
+    rank = ("pass", "bounded", "fail")
+    row["verify_status"] = Status(max(str(row["verify_status"]), str(c.status),
+                                      key=rank.index))
+    if c.status == FAIL and row.get("failed_check") is None:
+        row["failed_check"] = c.name
+    return row
+
+
+def _specs(recipe: Recipe, values: list[dict], hashes: list[str]):
+    """The specs a worker builds (None where it fails) and the error rows of those."""
+    specs: list[Spec | None] = []
+    errors: list[dict | None] = []
+    for v, h in zip(values, hashes):
+        try:
+            sp = recipe.spec(v)
+            ok = scenario_hash(sp, recipe.code) == h
+        except Exception as exc:  # noqa: BLE001 - one row, not the chunk
+            specs.append(None)
+            errors.append(failure_metrics("error", f"worker spec: {type(exc).__name__}: "
+                                          f"{exc}"))
+            continue
+        specs.append(sp if ok else None)
+        errors.append(None if ok else failure_metrics(
+            "error", "worker spec: the spec built from the scenario's values is not the "
+            "expansion's (hash)"))
+    return specs, errors
+
+
+def envelope_rows_task(recipe: Recipe, values: list[dict], hashes: list[str], design,
+                       rows: list[dict], inputs: list) -> list[dict]:
+    """The rows of a chunk run with ``defer_envelope``, completed with the envelope check
+    (:func:`finish_envelope`) once ``design`` carries its envelope level."""
+    specs, _ = _specs(recipe, values, hashes)
+    return [r if sp is None else finish_envelope(sp, design, r, run)
+            for sp, r, run in zip(specs, rows, inputs)]
+
+
+def values_task(recipe: Recipe, values: list[dict], hashes: list[str], design,
+                defer_envelope: bool = False):
     """:func:`chunk_task` of scenarios given by their varied values: what the runner sends
     (a recipe and ~0.1 kB per scenario instead of ~1.5 kB of pickled spec, which a Dask
     scheduler holds for every task in flight). The worker builds each spec
     (:meth:`pfctl.sweep.expand.Recipe.spec`) and checks that it hashes to the scenario's
     hash (the expansion's spec); a mismatch is an error row, never another scenario's
-    result."""
-    specs, where, out = [], [], [None] * len(values)
-    for i, (v, h) in enumerate(zip(values, hashes)):
-        try:
-            sp = recipe.spec(v)
-            ok = scenario_hash(sp, recipe.code) == h
-        except Exception as exc:  # noqa: BLE001 - one row, not the chunk
-            out[i] = failure_metrics("error", f"worker spec: {type(exc).__name__}: {exc}")
-            continue
-        if not ok:
-            out[i] = failure_metrics("error", "worker spec: the spec built from the "
-                                     "scenario's values is not the expansion's (hash)")
-            continue
-        specs.append(sp)
-        where.append(i)
-    for i, res in zip(where, chunk_task(specs, design) if specs else []):
-        out[i] = res
-    return out
+    result. ``defer_envelope``: as :func:`chunk_task`'s, ``(rows, inputs)``."""
+    specs, out = _specs(recipe, values, hashes)
+    inputs: list = [None] * len(values)
+    where = [i for i, sp in enumerate(specs) if sp is not None]
+    res = chunk_task([specs[i] for i in where], design, defer_envelope) if where else (
+        ([], []) if defer_envelope else [])
+    rows, runs = res if defer_envelope else (res, [None] * len(where))
+    for i, r, run in zip(where, rows, runs):
+        out[i], inputs[i] = r, run
+    return (out, inputs) if defer_envelope else out

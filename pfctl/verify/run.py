@@ -104,7 +104,8 @@ def _replay(loop, sim, spec, rtol: float, atol: float) -> dict | None:
 
 
 def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
-               run_only: bool = False, trusted: bool = False) -> list[Check]:
+               run_only: bool = False, trusted: bool = False,
+               envelope: bool = True) -> list[Check]:
     """Every check the files support. ``A_of_theta`` overrides the vessel model's A.
 
     ``sim``: the run's signals (a ``sim.h5``'s datasets or a trajectory's ``data``); only
@@ -122,6 +123,9 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
     integration stays independent of the engine: "closed-loop solution" evaluates the
     reference loop's derivative at the states, and every certificate check reads the
     signals of the reference loop. A file is never trusted.
+
+    ``envelope=False``: without the envelope check (a sweep that runs it later, once the
+    design's envelope level is known: :func:`check_envelope` is the last check).
     """
     from ..simulate import build_loop
 
@@ -192,7 +196,7 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
                   if spec.simulation.sample_time == 0
                   else check_derivative_sampled(sim, v.derivative_rtol, spec.simulation))
     checks.append(performance(sim, attrs, spec, model.path, ves.length))
-    if v.envelope:  # with the run: start_inside and the run inside belong to it
+    if v.envelope and envelope:  # with the run: start_inside and the run inside belong to it
         checks.append(check_envelope(spec, design, sim, s_start=float(sim["s"][0])
                                      if trusted and len(sim["s"]) else None))
     return checks
