@@ -132,9 +132,28 @@ TAIL_FRACTION = 0.25
 with (the disturbance measured there)."""
 
 
+_NOMINAL: dict = {}
+"""(vessel, guidance, path, law, id(design)) -> (design, loop): :func:`nominal_loop` of the
+last designs (a sweep's chunk asks for the same loop for every scenario)."""
+
+
 def nominal_loop(spec, design):
     """The nominal closed loop the bounds linearize: the design's law on the nominal
-    vessel, ideal actuators (no allocation, no limits)."""
+    vessel, ideal actuators (no allocation, no limits). Remembered for the last few
+    designs (the loop is immutable; it depends on the spec only through these
+    sections)."""
+    key = (spec.vessel, spec.guidance, spec.path, spec.simulation.law, id(design))
+    hit = _NOMINAL.get(key)
+    if hit is not None and hit[0] is design:
+        return hit[1]
+    if len(_NOMINAL) >= 4:
+        _NOMINAL.clear()
+    loop = _nominal_loop(spec, design)
+    _NOMINAL[key] = (design, loop)
+    return loop
+
+
+def _nominal_loop(spec, design):
     from ..closedloop import ClosedLoop
     from ..control import Controller
     from ..guidance import KinematicLaw
