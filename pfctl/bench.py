@@ -125,6 +125,25 @@ def _timed(rhs):
     return f, acc
 
 
+def _bytecode_note() -> str:
+    """Whether pfctl's bytecode is current (``make install`` compiles it): a process
+    whose pfctl modules have no current .pyc compiles them at every start, ~70 ms when
+    PYTHONDONTWRITEBYTECODE is set."""
+    import importlib.util
+    import os
+
+    pkg = Path(__file__).resolve().parent
+    stale = []
+    for src in pkg.rglob("*.py"):
+        pyc = Path(importlib.util.cache_from_source(str(src)))
+        if not pyc.exists() or pyc.stat().st_mtime < src.stat().st_mtime:
+            stale.append(src.name)
+    env = ("PYTHONDONTWRITEBYTECODE set" if os.environ.get("PYTHONDONTWRITEBYTECODE")
+           else "bytecode written on import")
+    state = "current" if not stale else f"{len(stale)} modules without a current .pyc"
+    return f"pfctl bytecode: {state} ({env}; `make install` compiles it)"
+
+
 def _per_evaluation(rhs, states, repeat=REPEAT) -> float:
     """Median wall time of one ``rhs`` evaluation over ``states`` [s]."""
     t, _ = _median_time(lambda: [rhs(0.0, x) for x in states], repeat)
@@ -174,7 +193,7 @@ def benchmark(n: int = 16, study=None) -> dict:
     return out
 
 
-def _process(cmd, cwd=None) -> tuple[float, float]:
+def _process(cmd, cwd=None, env=None) -> tuple[float, float]:
     """Median wall and CPU time [s] of a whole process over :data:`REPEAT` runs."""
     import resource
 
@@ -182,7 +201,7 @@ def _process(cmd, cwd=None) -> tuple[float, float]:
     for _ in range(REPEAT):
         r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, cwd=cwd, stdout=subprocess.DEVNULL)
+        subprocess.run(cmd, check=True, cwd=cwd, stdout=subprocess.DEVNULL, env=env)
         walls.append(time.perf_counter() - t0)
         r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpus.append(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime)
@@ -279,12 +298,13 @@ def main() -> None:
     t_sim_timed, pfctl_in_rhs = sorted(runs)[REPEAT // 2]
     err = float(np.linalg.norm(Xn[:2] - X[-1, :2]))
     print(f"simulate {tf:.0f} s circle capture, pfctl (DOPRI5, scalar kernel rhs): "
-          f"{t_sim:.4f} s wall ({vs(t_sim)}; {1e3 * t_sim / tf:.3f} ms per simulated s, "
-          f"{nfev} rhs evaluations, {status})")
+          f"{t_sim:.4f} s wall ({vs(t_sim)}; {1e3 * t_sim / tf:.3f} ms per simulated "
+          f"s, {nfev} rhs evaluations, {status})")
     print(f"baseline naive: fixed-step Euler at {rate:.0f} Hz in a Python loop, logging "
           f"into a preallocated array, reference (array-based) rhs: {t_naive:.3f} s wall "
           f"({n_naive} steps); final position differs by {err:.3f} m")
-    print(f"ratio   naive / pfctl, each with its usual rhs: {t_naive / t_sim:.1f}x")
+    print(f"ratio   naive / pfctl, each with its usual rhs (NOT the same rhs): "
+          f"{t_naive / t_sim:.1f}x")
     print(f"ratio   FAIR: naive Euler with pfctl's kernel / pfctl with its kernel "
           f"(same rhs, same repeats, medians of {REPEAT}): {t_naive_k:.3f} s / "
           f"{t_sim:.4f} s = {t_naive_k / t_sim:.1f}x")
@@ -298,6 +318,11 @@ def main() -> None:
     print(f"    pfctl wall time           {1e3 * pfctl_in_rhs:.1f} ms inside the rhs, "
           f"{1e3 * (t_sim_timed - pfctl_in_rhs):.1f} ms in the integrator, events, sampling "
           f"(instrumented run, median of {REPEAT})")
+    print(f"    ceiling, same rhs         a free integrator would leave pfctl its {nfev} "
+          f"evaluations: {t_naive_k:.3f} s / {1e3 * pfctl_in_rhs:.1f} ms = "
+          f"{t_naive_k / pfctl_in_rhs:.1f}x at most ({n_naive / nfev:.1f}x fewer "
+          f"evaluations x {t_naive_k / naive_k_in_rhs:.2f} for the naive loop's own "
+          "cost); 100x needs a cheaper rhs on pfctl's side only (the compiled engine, below)")
     print(f"    same rhs in both: reference  naive {t_naive:.3f} s / pfctl {t_sim_ref:.3f} s "
           f"= {t_naive / t_sim_ref:.1f}x (the integration strategy alone)")
 
@@ -320,11 +345,18 @@ def main() -> None:
         exe = [sys.executable, "-m", "pfctl"]
         subprocess.run(exe + ["-q", "design", str(CIRCLE), "--out", str(run)], check=True)
         floor = _process([sys.executable, "-c", "import numpy, h5py"])
+        import os
+
+        floor1 = _process([sys.executable, "-c", "import numpy, h5py"],
+                          env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
         design_p = _process(exe + ["-q", "design", str(CIRCLE), "--out", str(run)])
         sim_p = _process(exe + ["-q", "simulate", str(run), "--no-plot"])
         help_p = _process(exe + ["--help"])
+    print(_bytecode_note())
     print(f"process floor `python -c 'import numpy, h5py'`: {floor[0]:.3f} s wall, "
-          f"{floor[1]:.3f} s CPU (median of {REPEAT})")
+          f"{floor[1]:.3f} s CPU (median of {REPEAT}); with OPENBLAS_NUM_THREADS=1 (as pfctl "
+          f"runs numpy): {floor1[0]:.3f} s wall, {floor1[1]:.3f} s CPU (the floor's thread "
+          "pool start is CPU on both cores, so its wall is below its CPU on an idle machine)")
     for name, (w, c) in (("pfctl design paper_circle", design_p),
                          ("pfctl simulate --no-plot", sim_p), ("pfctl --help", help_p)):
         print(f"process `{name}`: {w:.3f} s wall = {w / floor[0]:.2f}x floor, {c:.3f} s "
