@@ -63,3 +63,76 @@ def test_design_task_stores_the_envelope_search_with_the_same_envelope():
     searched = envelope.envelope_of(bare, spec, use_stored=False)
     stored = envelope.envelope_of(d, spec)
     assert stored.to_dict() == searched.to_dict()
+
+
+@pytest.mark.slow
+def test_trusted_in_memory_verify_equals_the_recomputing_one():
+    """verify_run(trusted=True), the sweep's in-memory path (recorded signals used as they
+    are, the start's closest point from the run's s[0]), gives every check of the
+    recomputing verify_run exactly, the envelope block too; only "recorded signals" says
+    that it trusted them. A trajectory whose states were edited still fails the
+    independent "closed-loop solution" check on the trusted path."""
+    import numpy as np
+
+    from pfctl.design.synthesis import synthesize
+    from pfctl.simulate import simulate_many
+    from pfctl.verify import verify_run
+
+    st = sweep.load_study(ROOT / "configs" / "sweep_mc.yaml")
+    specs = []
+    for sc in sweep.expand(st)[:3]:
+        data = sc.spec.model_dump()
+        data["simulation"]["t_final"] = 120.0
+        data["verify"]["envelope"] = True
+        specs.append(type(sc.spec).model_validate(data))
+    d = synthesize(specs[0])
+    for s, tr in zip(specs, simulate_many(specs, d, compiled=True)):
+        full = verify_run(s, d, tr.data, tr.attrs, run_only=True)
+        trusted = verify_run(s, d, tr.data, tr.attrs, run_only=True, trusted=True)
+        assert [c.name for c in full] == [c.name for c in trusted]
+        for a, b in zip(full, trusted):
+            if a.name == "recorded signals":
+                assert b.status == "pass" and b.detail == {"trusted": True}
+            else:
+                assert a.to_dict() == b.to_dict(), a.name
+        assert {c.name for c in trusted} >= {"envelope", "closed-loop solution"}
+        # the current's phi_dot term from the recorded path errors: path_errors' numbers
+        from pfctl.build import build
+        from pfctl.verify.run import current_phi_dot_mismatch
+
+        m = build(s)
+        sim = dict(tr.data, kappa=m.path.curvature(tr.data["s"]))
+        assert s.simulation.plant.current.speed > 0
+        assert current_phi_dot_mismatch(s, sim, m.guidance, m.path, recorded=True) == \
+            current_phi_dot_mismatch(s, sim, m.guidance, m.path)
+    data = dict(tr.data)
+    eta = np.array(data["eta"], float)
+    eta[len(eta) // 2, 0] += 1.0  # a 1 m edit of one position
+    data["eta"] = eta
+    by = {c.name: c for c in verify_run(s, d, data, tr.attrs, run_only=True, trusted=True)}
+    assert by["closed-loop solution"].status == "fail"
+
+
+@pytest.mark.slow
+def test_rows_with_the_envelope_check_deferred_equal_the_rows_in_place():
+    """A chunk run on the synthesis alone (the envelope level still being searched) and
+    completed by finish_envelope once the design is whole gives the rows of a chunk run
+    on the whole design, bit for bit; without its envelope check a row would differ
+    only in what that check decides."""
+    from dataclasses import replace
+
+    st = sweep.load_study(ROOT / "configs" / "sweep_mc.yaml")
+    specs = []
+    for sc in sweep.expand(st)[:3]:
+        data = sc.spec.model_dump()
+        data["simulation"]["t_final"] = 120.0
+        specs.append(type(sc.spec).model_validate(data))
+    synth, failure = tasks.synth_task(specs[0])
+    extra, failure2 = tasks.envelope_task(synth, specs[0])
+    assert failure is None and failure2 is None and "envelope_limits" in extra
+    whole = replace(synth, attrs={**synth.attrs, **extra})
+    in_place = tasks.chunk_task(specs, whole)
+    rows, inputs = tasks.chunk_task(specs, synth, defer_envelope=True)
+    assert all(i is not None for i in inputs)
+    done = [tasks.finish_envelope(s, whole, r, i) for s, r, i in zip(specs, rows, inputs)]
+    assert done == in_place

@@ -6,22 +6,23 @@
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from ..errors import SpecError
 from ..io.rundirs import RESULTS, check_writable
 from .executors import make_executor
-from .expand import Scenario, Study, check_budget, iter_scenarios, study_error_text
+from .expand import Scenario, Study, check_budget, iter_scenarios, recipe, study_error_text
 from .store import ResultStore, code_fingerprint
 from .study import METRICS, StudySpec
 from .summary import compare_summary
 from .table import table_row, write_summary, write_table
-from .tasks import chunk_task, design_task, failure_metrics
+from .tasks import envelope_rows_task, envelope_task, failure_metrics, synth_task, values_task
 
 KEEP_IN_MEMORY = 10_000
 """Studies up to this many scenarios are expanded once and kept; bigger ones are expanded
@@ -100,10 +101,19 @@ def plan_chunks(scenarios: Iterable[Scenario], done, batch_size: int,
 
 
 class _Run:
-    """The state of one run: designs known, chunks waiting for a design, tasks in flight."""
+    """The state of one run: designs known, chunks waiting for a design, tasks in flight.
 
-    def __init__(self, store: ResultStore, executor, on_progress, total: int, done: int):
-        self.store, self.ex = store, executor
+    A design is solved in two tasks, the synthesis (:func:`~.tasks.synth_task`), then the
+    envelope's level search (:func:`~.tasks.envelope_task`). While the level is searched
+    on one worker, the other workers already run chunks on the synthesis alone with the
+    envelope check deferred (it is verify's last check, and the only one that needs the
+    level); their rows are completed by :func:`~.tasks.envelope_rows_task` once the
+    design is whole, and stored only then (a chunk is stored whole or not at all).
+    """
+
+    def __init__(self, store: ResultStore, executor, on_progress, total: int, done: int,
+                 recipe=None):
+        self.store, self.ex, self.recipe = store, executor, recipe
         self.on_progress = on_progress or (lambda done, total: None)
         self.total, self.done = total, done
         self.designs: dict[str, object] = {}
@@ -113,6 +123,8 @@ class _Run:
         self.inflight: dict = {}
         self.new = 0
         self.solved = self.cached = 0
+        self.deferred: dict[str, list] = {}
+        """Design hash -> chunks run with the envelope check deferred, waiting for it."""
 
     @property
     def held(self) -> int:
@@ -148,19 +160,50 @@ class _Run:
         first = dh not in self.waiting
         self.waiting.setdefault(dh, []).append(ch)
         if first:
-            c = self.store.cached_design(dh)
-            if c is not None:
-                self.cached += 1
-                self.design_known(dh, *c)
-            else:
-                spec = ch.scenarios[0].spec
-                self.inflight[self.ex.submit(design_task, spec)] = ("design", dh, spec)
+            self._design(dh, ch.scenarios[0].spec)
+
+    def prefetch(self, dh: str, spec) -> None:
+        """Start the design ``dh`` of ``spec`` before any chunk of it is planned (the
+        study's first scenario's, while the rest of the study is expanded)."""
+        if dh not in self.designs and dh not in self.waiting:
+            self.waiting[dh] = []
+            self._design(dh, spec)
+
+    def _design(self, dh: str, spec) -> None:
+        c = self.store.cached_design(dh)
+        if c is not None:
+            self.cached += 1
+            self.design_known(dh, *c)
+        else:
+            self.inflight[self.ex.submit(synth_task, spec)] = ("synth", dh, spec)
+
+    def _chunk_args(self, ch: Chunk) -> tuple:
+        return (self.recipe, [s.values for s in ch.scenarios], [s.hash for s in ch.scenarios])
+
+    def _start_deferred(self, dh: str, synth) -> None:
+        """Chunks of ``dh`` on the synthesis alone, one per worker but the one that
+        searches the envelope level."""
+        todo = self.waiting.get(dh, [])
+        for _ in range(max(1, self.ex.capacity // 2 - 1)):
+            if not todo:
+                return
+            ch = todo.pop(0)
+            fut = self.ex.submit(values_task, *self._chunk_args(ch), synth, True)
+            self.inflight[fut] = ("deferred", dh, ch)
+
+    def _complete(self, dh: str, ch: Chunk, rows: list, inputs: list) -> None:
+        """A deferred chunk whose design is known: its envelope checks, or the failure."""
+        if self.designs[dh] is None:
+            self.finish(ch, [failure_metrics(*self.failures[dh]) for _ in ch.scenarios])
+            return
+        fut = self.ex.submit(envelope_rows_task, *self._chunk_args(ch), self.designs[dh],
+                             rows, inputs)
+        self.inflight[fut] = ("chunk", dh, ch)
 
     def submit_ready(self) -> None:
         while self.ready and len(self.inflight) < self.ex.capacity:
             ch = self.ready.popleft()
-            fut = self.ex.submit(chunk_task, [s.spec for s in ch.scenarios],
-                                 self.designs[ch.design])
+            fut = self.ex.submit(values_task, *self._chunk_args(ch), self.designs[ch.design])
             self.inflight[fut] = ("chunk", ch.design, ch)
 
     def collect(self) -> None:
@@ -168,10 +211,30 @@ class _Run:
         for fut in fin:
             kind, dh, what = self.inflight.pop(fut)
             res = fut.result()
-            if kind == "design":
+            if kind == "synth":
                 d, failure = res
+                if d is None:
+                    self.solved += 1
+                    self.design_known(dh, self.store.put_design(dh, what, d, failure),
+                                      failure)
+                    continue
+                fut = self.ex.submit(envelope_task, d, what)
+                self.inflight[fut] = ("attrs", dh, (what, d))
+                self._start_deferred(dh, self.store.roundtrip_design(dh, what, d))
+            elif kind == "attrs":
+                (spec, d), (extra, failure) = what, res
                 self.solved += 1
-                self.design_known(dh, self.store.put_design(dh, what, d, failure), failure)
+                full = None if failure else (replace(d, attrs={**d.attrs, **extra})
+                                             if extra else d)
+                self.design_known(dh, self.store.put_design(dh, spec, full, failure),
+                                  failure)
+                for ch, rows, inputs in self.deferred.pop(dh, []):
+                    self._complete(dh, ch, rows, inputs)
+            elif kind == "deferred":
+                if dh in self.designs:
+                    self._complete(dh, what, *res)
+                else:
+                    self.deferred.setdefault(dh, []).append((what, *res))
             else:
                 self.finish(what, res)
 
@@ -209,28 +272,45 @@ def run_study(study_path, out=None, workers: int | None = None,
     ``on_progress(done, total)`` is called with the scenarios done so far (stored ones
     first). Returns a summary: counts, wall time, the files written.
     """
-    from ..plots.study import write_plots
+    from ..plots.study import prewarm, write_plots
 
     t0 = time.perf_counter()
     study = load_study(study_path)
     n = check_budget(study)
     out = Path(out) if out else RESULTS / study.name
     check_writable(out)
-    # One pass validates every scenario (and finds duplicates) before anything is written.
-    kept: list[Scenario] = []
-    order: list[str] = []
-    for sc in iter_scenarios(study):
-        order.append(sc.hash)
-        if n <= KEEP_IN_MEMORY:
-            kept.append(sc)
+    executor = make_executor(workers, scheduler, connect_timeout)
+    start = getattr(executor, "start", None)
+    if start is not None:  # the workers start while the study is expanded
+        start()
+    try:
+        store = ResultStore(out, study.code)
+        run = _Run(store, executor, on_progress, 0, 0, recipe(study))
+        # One pass validates every scenario (and finds duplicates) before anything is
+        # written; the first scenario's design starts meanwhile (nothing is written
+        # before the expansion has passed: a design is stored when collected).
+        kept: list[Scenario] = []
+        order: list[str] = []
+        for sc in iter_scenarios(study):
+            order.append(sc.hash)
+            if n <= KEEP_IN_MEMORY:
+                kept.append(sc)
+            if len(order) == 1 and sc.spec is not None:
+                run.prefetch(sc.design, sc.spec)
+    except BaseException:
+        executor.shutdown(wait=True, cancel_futures=True)
+        raise
 
     def scenarios():
         return iter(kept) if n <= KEEP_IN_MEMORY else iter_scenarios(study)
 
-    store = ResultStore(out, study.code)
+    # matplotlib's import and mathtext grammar while the workers run (a core is idle
+    # during the design): the figures at the end only draw
+    warm = threading.Thread(target=prewarm, name="pfctl-plots-prewarm", daemon=True)
+    warm.start()
     n_cached = sum(h in store for h in order)
-    executor = make_executor(workers, scheduler, connect_timeout)
-    run = _Run(store, executor, on_progress, len(order), n_cached)
+    run.total = len(order)
+    run.done = n_cached
     run.on_progress(n_cached, len(order))
     try:
         run.run(plan_chunks(scenarios(), store, study.spec.batch_size))
@@ -244,6 +324,7 @@ def run_study(study_path, out=None, workers: int | None = None,
     def rows():
         return (table_row(store.get(h)) for h in order)
 
+    warm.join()
     files = write_table(out, study, rows)
     plot_rows = _plot_rows(study, rows())
     files += write_plots(out, study, plot_rows)
