@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from pfctl import envelope as E
+from pfctl.envelope import level as EL
 from pfctl import paths
 from pfctl import vessel as V
 from pfctl.allocation import Allocator
@@ -67,6 +68,36 @@ def test_force_split_reproduces_the_controllers_command(circle):
     Hp = (1 - lam)[:, None, None] * H[:, 0] + lam[:, None, None] * H[:, 1]
     f = f0 + np.einsum("ntj,nj->nt", Hp, z) + z[:, :1] * cz
     assert np.allclose(f, f_ref, rtol=1e-9, atol=1e-6 * np.abs(f_ref).max())
+
+
+def test_one_dual_pass_and_the_expanded_z_bound_match_the_direct_forms(circle):
+    """``kinematic_terms`` (four tangents in one dual pass) against four passes of the
+    law's own ``phi_and_rate``, and ``bound_terms`` (the quadratic form expanded, no ``H``)
+    against ``z_bound`` of the ``H`` stack, at random states on both sides of ``y1 = 0``."""
+    c, law = circle, circle["law"]
+    m = E._model(c["design"], c["ves"], law, c["al"])
+    rng = np.random.default_rng(8)
+    n = 400
+    s1, y1, e = rng.uniform(-30, 30, n), rng.uniform(-60, 60, n), rng.uniform(-0.5, 0.5, n)
+    kappa = 1 / 300
+    psi_f, phi, g0, g, L = E.kinematic_terms(law, s1, y1, e, kappa)
+    zero = 0.0 * s1
+
+    def rate(nu):
+        return law.phi_and_rate(s1, y1, psi_f, kappa + zero, zero, nu)[1][..., 2]
+
+    assert np.array_equal(phi[:, 2], law.yaw_rate(s1, y1, psi_f, kappa)[0])
+    assert np.array_equal(g0, rate(phi))
+    for j in range(3):
+        assert np.array_equal(g[:, j], rate(phi + np.eye(3)[j]) - g0)
+    a_ref, b_ref = EL.z_bound(m, *EL.assemble(m, phi, g0, g, L))
+    a, b = EL.bound_terms(m, phi, g0, g, L)
+    assert np.array_equal(a, a_ref)
+    assert np.allclose(b, b_ref, rtol=1e-12, atol=0)
+    # a mutation must be seen: one column of the gradient dropped
+    g2 = g.copy()
+    g2[:, 1] = 0.0
+    assert not np.allclose(EL.bound_terms(m, phi, g0, g2, L)[1], b_ref, rtol=1e-6)
 
 
 def test_recheck_passes_and_bound_dominates_samples(circle):

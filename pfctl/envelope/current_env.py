@@ -28,8 +28,9 @@ from .level import (
     _bisect,
     _box,
     _cell_bound,
-    _largest_below,
+    _coarse_slope,
     _model,
+    _predicted_level,
     assemble,
     z_bound,
 )
@@ -270,52 +271,6 @@ def bias_force_bound(claw, ctrl, c: float) -> np.ndarray:
         return np.zeros(3)
     g = np.sqrt(c * np.linalg.inv(bo.P)[1, 1] / claw.beta_b)
     return np.minimum(np.linalg.norm(ctrl.vessel.M, axis=1) * g, bo.f1)
-
-
-def _coarse_slope(memo: dict, nn: int) -> float:
-    """``d log bound / d log c`` of the coarse grid's evaluations (``memo``: ``(c, n) ->``
-    per-curvature bounds) across its crossing of the limit: the secant between the largest
-    certified level and the smallest one above it (0.25 if there is no such pair)."""
-    pts = sorted((c, max(b.max() for b, _ in v)) for (c, n), v in memo.items() if n == nn)
-    below = [p for p in pts if p[1] < 1 - SAT_RTOL]
-    above = [p for p in pts if p[1] >= 1 - SAT_RTOL]
-    if not below or not above:
-        return 0.25
-    (c0, b0), (c1, b1) = below[-1], above[0]
-    s = np.log(b1 / b0) / np.log(c1 / c0)
-    return float(s) if np.isfinite(s) and s > 0.02 else 0.25
-
-
-def _predicted_level(bound, c0, slope, hi, limit, rtol=5e-3, btol=1e-3, steps=6):
-    """Largest ``c`` in ``(0, hi]`` with ``bound(c) < limit`` (``bound`` increasing), as
-    :func:`pfctl.envelope.level._largest_below` decides it (bracket within ``rtol`` or a
-    certified bound within ``btol`` of ``limit``), from a first guess ``c0``: Newton steps on
-    ``log bound`` against ``log c`` with the coarse grid's slope (then the secant of the
-    fine evaluations), aimed at ``btol / 2`` below the limit, until a certified end is
-    within ``btol`` (usually one step) or the limit is bracketed (then Illinois on the
-    bracket). Every returned level is one ``bound`` certified (``hi`` itself if it is)."""
-    la, lh, tgt = np.log(limit), np.log(hi), np.log(limit) - 0.5 * btol
-    a = b = prev = None                   # (log c, log bound, c): certified, not
-    x = min(np.log(c0), lh)
-    for _ in range(steps):
-        cx = float(hi) if x >= lh else float(np.exp(x))  # hi itself, not exp(log(hi))
-        hx = float(np.log(bound(cx)))
-        if hx < la:
-            a = (x, hx, cx) if a is None or x > a[0] else a
-            if hx >= la - btol or x >= lh:
-                return cx
-        else:
-            b = (x, hx, cx) if b is None or x < b[0] else b
-        if a is not None and b is not None:
-            return _largest_below(bound, a[2], b[2], limit, rtol, btol)
-        if prev is not None and abs(x - prev[0]) > 1e-9:  # then the secant of the grid
-            sec = (hx - prev[1]) / (x - prev[0])
-            slope = sec if np.isfinite(sec) and sec > 0 else slope
-        prev = (x, hx)
-        x = min(x + float(np.clip((tgt - hx) / slope, -np.log(2), np.log(2))), lh)
-    if a is not None:
-        return a[2]
-    return _bisect(lambda cc: bound(cc) < limit, b[2], rtol=rtol)
 
 
 def compute(design, spec, vessel, path, law, allocator=None, n: int = 21,

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .. import ad
 from ..control import Controller
 from ..guidance import KinematicLaw
 from .extra import extra_force
@@ -173,19 +174,26 @@ def kinematic_terms(law: KinematicLaw, s1, y1, e, kappa):
     """``phi``, ``phi_dot`` at ``z = 0`` and its gradient in ``z``, and ``L``.
 
     ``r_d_dot`` is affine in ``nu`` (``x_dot = g1 s_dot + g2 nu``), so
-    ``phi_dot = e3 (g0 + g . z)`` exactly; ``g`` is taken by three unit tangents.
+    ``phi_dot = e3 (g0 + g . z)`` exactly; ``g`` is taken by three unit tangents. The four
+    tangents (``nu = phi``, ``phi + e_j``) go through one dual pass: the derivative parts
+    carry a leading axis of directions (every operation of :mod:`pfctl.ad` broadcasts the
+    value against it, elementwise as four passes of ``phi_and_rate`` would).
     Returns ``(psi_f, phi (n,3), g0 (n,), g (n,3), L (n,3))``.
     """
-    s1, y1, e = (np.asarray(a, float) for a in (s1, y1, e))
+    s1, y1, e = np.broadcast_arrays(*(np.asarray(a, float) for a in (s1, y1, e)))
     psi_f = e + law.delta(y1)
-    r_d = law.yaw_rate(s1, y1, psi_f, kappa)[0]
     zero = 0.0 * s1
+    kap = kappa + zero
+    r_d = law.yaw_rate(s1, y1, psi_f, kappa)[0]
     phi = np.stack([zero + law.u_d, zero + law.v_d, r_d], axis=-1)
-    def rate(nu):
-        return law.phi_and_rate(s1, y1, psi_f, kappa + zero, zero, nu)[1][..., 2]
-
-    g0 = rate(phi)
-    g = np.stack([rate(phi + np.eye(3)[j]) - g0 for j in range(3)], axis=-1)
+    sd = law.target_speed(s1, psi_f)
+    nus = np.stack([phi] + [phi + np.eye(3)[j] for j in range(3)])   # (4, n, 3)
+    ds1, dy1, dpsi = law.kinematics(s1, y1, psi_f, kap, sd, nus)     # each (4, n)
+    der = law.yaw_rate(ad.Dual(s1, ds1), ad.Dual(y1, dy1), ad.Dual(psi_f, dpsi),
+                       ad.Dual(kap, zero * sd))[0].der
+    der = np.broadcast_to(der, (4,) + s1.shape)
+    g0 = der[0]
+    g = np.stack([der[1 + j] - g0 for j in range(3)], axis=-1)
     return psi_f, phi, g0, g, law.coupling(s1, y1, psi_f)
 
 
@@ -230,6 +238,31 @@ def thrust_bound_at(m: _Model, s1, y1, e, kappa):
     return z_bound(m, *force_terms(m, s1, y1, e, kappa))
 
 
+def bound_terms(m: _Model, phi, g0, g, L):
+    """``(|f0| + extra_force, beta)`` of :func:`thrust_bound_at` from the kinematic pieces,
+    without forming ``H`` (n, 2, nt, 3): the row ``i`` of ``H_end`` is
+    ``C_end,i + Tm_i g`` (``Tm = (T^+ M)_{:, 2}``, ``C_end`` constant), so
+    ``|P^-1/2 h|^2 = C^T P^-1 C + 2 Tm_i (P^-1 C) . g + Tm_i^2 g^T P^-1 g`` (one
+    (n, 3) x (3, 2 nt) product instead of the stack and its quadratic form; the same
+    numbers to rounding, ``tests/test_envelope.py``)."""
+    c = m.ctrl
+    ves, law, mu, Pinv = c.vessel, c.kin, c.mu, c.Pinv
+    M = ves.B_u @ c.Binv
+    a = (np.outer(g0, M[:, 2]) - phi @ (M @ ves.A(law.u_d)).T - L @ (M @ Pinv).T / (2 * mu))
+    f0 = a @ m.T_pinv.T
+    Tm2 = (m.T_pinv @ M)[:, 2]                                      # (nt,)
+    base = m.T_pinv @ (-M @ Pinv @ c.Kz / (2 * mu))                  # (nt, 3)
+    C = np.stack([base + m.T_pinv @ ves.B_u @ (Wk @ c.P) for Wk in c.W_ends])  # (2, nt, 3)
+    PC = C @ Pinv
+    Q0 = np.sum(PC * C, axis=-1)                                     # (2, nt)
+    gPg = np.sum((g @ Pinv) * g, axis=-1)                            # (n,)
+    cross = (g @ PC.reshape(-1, 3).T).reshape(len(g), *Q0.shape)     # (n, 2, nt)
+    q = Q0 + 2.0 * Tm2 * cross + (Tm2 ** 2) * gPg[:, None, None]
+    lin = np.sqrt(np.maximum(q, 0.0)).max(axis=1)
+    cz = phi @ (m.T_pinv @ (-M @ m.A1)).T
+    return np.abs(f0) + extra_force(m), lin + np.abs(cz) * np.sqrt(Pinv[0, 0])
+
+
 def z_bound(m: _Model, f0, H, cz):
     """``(|f0| + extra_force, beta)`` of :func:`thrust_bound_at` from the split."""
     Pinv = m.ctrl.Pinv
@@ -264,8 +297,9 @@ def _grid_bound(m: _Model, c: float, kappa: float, n: int):
         ys = side * half
         S, Y, E = np.meshgrid(xs, ys, xs, indexing="ij")
         y_phys = r * Y + side * Y1_SIDE
-        A0, beta = thrust_bound_at(m, r * S.ravel(), y_phys.ravel(),
-                                   np.sqrt(law.gamma) * r * E.ravel(), kappa)
+        _, phi, g0, g, L = kinematic_terms(law, r * S.ravel(), y_phys.ravel(),
+                                           np.sqrt(law.gamma) * r * E.ravel(), kappa)
+        A0, beta = bound_terms(m, phi, g0, g, L)
         shape = S.shape + (len(m.f_max),)
         A0, beta = A0.reshape(shape) / m.f_max, beta.reshape(shape) / m.f_max
         Acell, bcell = _cell_bound(A0), _cell_bound(beta)
@@ -364,12 +398,17 @@ def level_limits(m: _Model, curvatures, n: int = 41, memo: dict | None = None) -
             memo[key] = [_grid_bound(m, cc, k, nn) for k in curvatures]
         return max(b.max() for b, _ in memo[key])
 
-    # any level a grid certifies is certified: bracket on a coarse grid, refine on n
-    lo = _bisect(lambda cc: bound(cc, max(n // 2, 11)) < 1 - SAT_RTOL, hi, rtol=1e-2)
+    # any level a grid certifies is certified: bracket on a coarse grid, refine on n by
+    # log-log Newton steps with the coarse grid's slope (as the current law, 6.10.11)
+    coarse = max(n // 2, 11)
+    lo = _bisect(lambda cc: bound(cc, coarse) < 1 - SAT_RTOL, hi, rtol=1e-2)
     if lo >= hi:  # thrust is not what binds below hi: say how far it would go
         lim["thrust"] = _bisect(lambda cc: bound(cc) < 1 - SAT_RTOL, hi * 64, lo=hi)
+    elif lo > 0:
+        lim["thrust"] = _predicted_level(bound, min(hi, 2 * lo), _coarse_slope(memo, coarse),
+                                         hi, 1 - SAT_RTOL)
     else:
-        lim["thrust"] = _largest_below(bound, lo, min(hi, 2 * lo), 1 - SAT_RTOL)
+        lim["thrust"] = 0.0
     return lim
 
 
@@ -404,6 +443,52 @@ def _largest_below(bound, lo, hi, limit, rtol=5e-3, btol=1e-3):
             wa = wa / 2 if side == 1 else wa
             side = 1
     return float(np.exp(a))
+
+
+def _coarse_slope(memo: dict, nn: int) -> float:
+    """``d log bound / d log c`` of the coarse grid's evaluations (``memo``: ``(c, n) ->``
+    per-curvature bounds) across its crossing of the limit: the secant between the largest
+    certified level and the smallest one above it (0.25 if there is no such pair)."""
+    pts = sorted((c, max(b.max() for b, _ in v)) for (c, n), v in memo.items() if n == nn)
+    below = [p for p in pts if p[1] < 1 - SAT_RTOL]
+    above = [p for p in pts if p[1] >= 1 - SAT_RTOL]
+    if not below or not above:
+        return 0.25
+    (c0, b0), (c1, b1) = below[-1], above[0]
+    s = np.log(b1 / b0) / np.log(c1 / c0)
+    return float(s) if np.isfinite(s) and s > 0.02 else 0.25
+
+
+def _predicted_level(bound, c0, slope, hi, limit, rtol=5e-3, btol=1e-3, steps=6):
+    """Largest ``c`` in ``(0, hi]`` with ``bound(c) < limit`` (``bound`` increasing), as
+    :func:`_largest_below` decides it (bracket within ``rtol`` or a
+    certified bound within ``btol`` of ``limit``), from a first guess ``c0``: Newton steps on
+    ``log bound`` against ``log c`` with the coarse grid's slope (then the secant of the
+    fine evaluations), aimed at ``btol / 2`` below the limit, until a certified end is
+    within ``btol`` (usually one step) or the limit is bracketed (then Illinois on the
+    bracket). Every returned level is one ``bound`` certified (``hi`` itself if it is)."""
+    la, lh, tgt = np.log(limit), np.log(hi), np.log(limit) - 0.5 * btol
+    a = b = prev = None                   # (log c, log bound, c): certified, not
+    x = min(np.log(c0), lh)
+    for _ in range(steps):
+        cx = float(hi) if x >= lh else float(np.exp(x))  # hi itself, not exp(log(hi))
+        hx = float(np.log(bound(cx)))
+        if hx < la:
+            a = (x, hx, cx) if a is None or x > a[0] else a
+            if hx >= la - btol or x >= lh:
+                return cx
+        else:
+            b = (x, hx, cx) if b is None or x < b[0] else b
+        if a is not None and b is not None:
+            return _largest_below(bound, a[2], b[2], limit, rtol, btol)
+        if prev is not None and abs(x - prev[0]) > 1e-9:  # then the secant of the grid
+            sec = (hx - prev[1]) / (x - prev[0])
+            slope = sec if np.isfinite(sec) and sec > 0 else slope
+        prev = (x, hx)
+        x = min(x + float(np.clip((tgt - hx) / slope, -np.log(2), np.log(2))), lh)
+    if a is not None:
+        return a[2]
+    return _bisect(lambda cc: bound(cc) < limit, b[2], rtol=rtol)
 
 
 def _box(c, law, P, mu):
