@@ -194,3 +194,38 @@ def test_truth_plant_or_current_is_not_covered_by_the_lag_certificate(tmp_path):
     assert "thruster lag certificate" not in checks
     chk = checks["thruster lag (not certified)"]
     assert chk.status == "bounded" and "truth plant" in chk.summary
+
+
+def test_root_finding_of_T_vel_agrees_with_the_scan_of_feasibility_solves(circle, tmax):
+    """``T_vel`` by root finding on the LMI margin (``velocity_t_max``: 5 solves on
+    paper_circle) against the scan of feasibility solves it replaced (``first_failure`` on
+    ``velocity_certificate``, 34 solves): both are within ``RTOL`` of the same boundary."""
+    _, design, ves, _, _ = circle
+    mo = lag.vertex_models(design, ves)
+    scan = sampled.first_failure(lambda T: lag.velocity_certificate(mo, T)[0], lag.T_LO,
+                                 lag.T_HI, lag.RTOL)
+    assert abs(tmax["velocity"] - scan) <= 2 * lag.RTOL * scan
+    assert tmax["velocity"] < lag.unstable_velocity(design, ves)
+
+
+def test_common_lyapunov_margin_changes_sign_at_the_closed_form_boundary():
+    """One normal matrix ``A0 + t I``: a common ``X`` with decay ``d`` exists iff the
+    spectral abscissa ``-0.5 + t < -d``, so the margin's root is ``t = 0.5 - d`` (closed
+    form). A non-normal one whose every Lyapunov matrix has condition number above the
+    cap (``[[a, 2], [0, a]]``, ``a = -0.02``: ``X`` needs ``cond >~ (2/0.02)^2``) reads
+    as failing: the cap makes the margin conservative, never optimistic."""
+    from pfctl.design.lmi import common_lyapunov_margin
+
+    _, s, _, _ = common_lyapunov_margin([np.array([[-0.02, 2.0], [0.0, -0.02]])], 0.0)
+    assert s is not None and s < 0
+    _, s, _, _ = common_lyapunov_margin([np.array([[-0.02, 2.0], [0.0, -0.02]])], 0.0,
+                                        cond_max=1e6)
+    assert s is not None and s > 0
+    A0 = np.array([[-0.5, 1.0], [-1.0, -0.5]])
+    d = 0.1
+    for t, sign in ((0.5 - d - 0.02, 1), (0.5 - d + 0.02, -1)):
+        _, s, X, _ = common_lyapunov_margin([A0 + t * np.eye(2)], d)
+        assert s is not None and np.sign(s) == sign
+        if sign > 0:  # the X of a positive margin is a certificate with the decay
+            M = (A0 + t * np.eye(2)).T @ X + X @ (A0 + t * np.eye(2)) + 2 * d * X
+            assert np.linalg.eigvalsh(M).max() < 0 and np.linalg.eigvalsh(X).min() > 0

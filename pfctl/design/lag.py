@@ -143,18 +143,117 @@ def operating_thrust(design, vessel, kin, kappas) -> dict:
                 per_curvature=per)
 
 
-def t_max(design, vessel, kin=None, kappas=(), solver: bool = True) -> dict:
+def t_max(design, vessel, kin=None, kappas=(), solver: bool = True,
+          T_unstable: float | None = None) -> dict:
     """Largest certified common time constant [s]: ``velocity`` (LMI, rechecked),
     ``local`` (spectral abscissa of the whole loop at the path; ``inf`` without ``kin``)
-    and ``T_lag_max``, their minimum."""
+    and ``T_lag_max``, their minimum. With the solver, ``velocity`` comes from
+    :func:`velocity_t_max` below the frozen-``p`` loss of stability ``T_unstable``
+    (:func:`unstable_velocity`, computed here if not given); without, the scan of
+    :func:`pfctl.design.sampled.first_failure` on the solver-free centre matrix."""
     mo = vertex_models(design, vessel)
-    vel = sampled.first_failure(lambda T: velocity_certificate(mo, T, solver)[0],
-                                T_LO, T_HI, RTOL)
+    if solver:
+        T_up = unstable_velocity(design, vessel) if T_unstable is None else T_unstable
+        vel = velocity_t_max(mo, T_up)
+    else:
+        vel = sampled.first_failure(lambda T: velocity_certificate(mo, T, False)[0],
+                                    T_LO, T_HI, RTOL)
     loc = float("inf")
     if kin is not None and len(kappas):
         lins = sampled.local_models(design, vessel, kin, kappas)
         loc = sampled.first_failure(lambda T: -local_abscissa(lins, T), T_LO, T_HI, RTOL)
     return dict(velocity=float(vel), local=float(loc), T_lag_max=float(min(vel, loc)))
+
+
+DOWN = 0.9
+"""Smallest factor of one step down from ``T_unstable`` towards the LMI's boundary."""
+MAX_MARGIN_SOLVES = 12
+"""Most margin solves of :func:`velocity_t_max` before it falls back to the scan."""
+
+
+def velocity_t_max(mo: sampled.Models, T_up: float) -> float:
+    """``T_vel`` [s]: the LMI of :func:`velocity_certificate` is feasible (and rechecked)
+    there and its boundary lies within ``RTOL`` above, found by root finding on the LMI's
+    margin (:func:`pfctl.design.lmi.common_lyapunov_margin`, continuous in ``T`` and
+    negative where no common ``X`` with the decay exists) instead of a scan of
+    feasibility solves.
+
+    ``T_up`` is a period at which some frozen ``p`` loop of the lines is unstable
+    (:func:`unstable_velocity`): no common ``X`` exists there (it would be a Lyapunov
+    function of every frozen loop), so the boundary is below it; the margin is evaluated
+    just above it (``1 + 2 RTOL``, it must fail) and just below. Then secant steps on
+    the two latest failing periods (the margin is smooth on each side of the boundary,
+    with a kink at it, where ``X`` leaves its lower bound; on the passing side when
+    there are no two failing ones), each aimed ``0.45 RTOL`` below the estimated root,
+    and a probe ``0.9 RTOL`` above every passing period, until a passing and a failing
+    period are within ``RTOL``. The passing end is confirmed by
+    :func:`velocity_certificate` itself (stepping down by ``RTOL`` at most three times if
+    the solve there fails). If a margin solve fails or :data:`MAX_MARGIN_SOLVES` do not
+    close the bracket (never seen), the scan of
+    :func:`pfctl.design.sampled.first_failure` on :func:`velocity_certificate` decides,
+    as before. paper_circle: 4 margin solves and one confirmation instead of 34 solves.
+    """
+    from .lmi import common_lyapunov_margin
+
+    def scan():
+        return sampled.first_failure(lambda T: velocity_certificate(mo, T)[0], T_LO, T_HI,
+                                     RTOL)
+
+    def g(T):
+        s = common_lyapunov_margin(vertex_matrices(mo, T), LAG_DECAY)[1]
+        return None if s is None else float(s)
+
+    if not (np.isfinite(T_up) and T_LO < T_up < T_HI):
+        return scan()
+    hi = T_up * (1 + 2 * RTOL)
+    fails: list = [(hi, g(hi))]
+    if fails[0][1] is None or fails[0][1] > 0:
+        return scan()
+    passes: list = []
+    lo = None
+
+    def zero(p, q):  # the root of the line through two (T, s) points, or None
+        (t1, s1), (t2, s2) = p, q
+        return t2 - s2 * (t2 - t1) / (s2 - s1) if s2 != s1 else None
+
+    t = T_up * (1 - 2 * RTOL)
+    for _ in range(MAX_MARGIN_SOLVES):
+        v = g(t)
+        if v is None:
+            return scan()
+        if v > 0:
+            lo = t
+            passes.append((t, v))
+            if hi - lo <= RTOL * lo:
+                break
+            if len(passes) == 1:
+                t = min(lo * (1 + 0.9 * RTOL), 0.5 * (lo + hi))  # the probe above it
+                continue
+        else:
+            hi = t
+            fails.append((t, v))
+            if lo is not None and hi - lo <= RTOL * lo:
+                break
+        # the margin is smooth on each side of the boundary and has a kink there (X
+        # leaves its lower bound I): extrapolate on one side, the passing one first
+        r = zero(*passes[-2:]) if len(passes) > 1 else None
+        if r is None and len(fails) > 1:
+            r = zero(*fails[-2:])
+        if r is None or not np.isfinite(r):
+            t = hi * DOWN if lo is None else 0.5 * (lo + hi)
+            continue
+        t = min(r * (1 - 0.45 * RTOL), hi * (1 - 0.5 * RTOL))
+        t = max(t, hi * DOWN if lo is None else lo * (1 + 0.9 * RTOL))
+        if lo is not None and t >= hi:
+            t = 0.5 * (lo + hi)
+    else:
+        return scan()
+    T = lo
+    for _ in range(4):
+        if velocity_certificate(mo, T)[0] > 0:
+            return float(T)
+        T *= 1 - RTOL
+    return scan()
 
 
 def unstable_velocity(design, vessel, n_grid: int = 201, T_hi: float = T_HI) -> float:
@@ -194,10 +293,10 @@ def summary(design, vessel, kin, kappas, time_constant: float = 0.0) -> dict:
     constant (> 0) the rechecked margins and the LMI's ``X`` (``lag_X``, scaled
     coordinates ``(P^1/2 z, N^-1 w)``). ``kin`` None: the velocity loop only.
     """
-    r = t_max(design, vessel, kin, kappas)
+    T_unst = unstable_velocity(design, vessel)
+    r = t_max(design, vessel, kin, kappas, T_unstable=T_unst)
     out: dict = {"lag_T_max": r["T_lag_max"], "lag_T_max_velocity": r["velocity"],
-                 "lag_T_max_local": r["local"],
-                 "lag_T_unstable_velocity": unstable_velocity(design, vessel)}
+                 "lag_T_max_local": r["local"], "lag_T_unstable_velocity": T_unst}
     if kin is not None and len(kappas) and vessel.thrusters is not None:
         op = operating_thrust(design, vessel, kin, kappas)
         out["lag_min_thrust_fraction"] = op["min_fraction"]

@@ -409,3 +409,33 @@ def solve_common_lyapunov(A_list, decay: float, margin: float = 1e-9):
     if X.value is None or status != SolveStatus.FEASIBLE:
         return status, None, secs
     return status, np.array(X.value, float), secs
+
+
+def common_lyapunov_margin(A_list, decay: float, cond_max: float = 1e3):
+    """The margin of :func:`solve_common_lyapunov`'s LMI, for root finding in a parameter:
+    the largest ``s`` with ``A_j^T X + X A_j + 2 decay X <= -s I`` at every ``j`` over
+    ``I <= X <= cond_max I``.
+
+    ``X >= I`` keeps ``X`` away from 0, so ``s`` is continuous in the matrices and
+    negative with a size (not ``-0``) where no such ``X`` exists; ``s > 0`` iff a common
+    ``X`` with the decay and condition number at most ``cond_max`` exists (then
+    :func:`solve_common_lyapunov` is feasible; near its boundary on the shipped designs
+    its ``X`` has condition 36, so the cap does not bind there). Returns
+    ``(status, s or None, X or None, seconds)``; the caller rechecks any ``X``."""
+    import picos
+
+    n = np.asarray(A_list[0]).shape[0]
+    prob = picos.Problem()
+    X = picos.SymmetricVariable("X", n)
+    s = picos.RealVariable("s")
+    eye = np.eye(n)
+    prob.add_constraint(X >> eye)
+    prob.add_constraint(X << float(cond_max) * eye)
+    for j, Aj in enumerate(A_list):
+        Ac = picos.Constant(f"A{j}", np.asarray(Aj, float))
+        prob.add_constraint(Ac.T * X + X * Ac + 2.0 * decay * X << -s * eye)
+    prob.set_objective("max", s)
+    status, _, secs = _solve(prob)
+    if s.value is None or X.value is None or status != SolveStatus.FEASIBLE:
+        return status, None, None, secs
+    return status, float(s.value), np.array(X.value, float), secs

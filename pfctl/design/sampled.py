@@ -370,6 +370,15 @@ def first_failure(margin, T_lo: float = 1e-3, T_hi: float = 1e3, rtol: float = 1
         if hi > T_hi:
             return float(lo)
         g_hi = g(hi)
+    return refine(g, lo, g_lo, hi, g_hi, rtol)
+
+
+def refine(g, lo: float, g_lo: float, hi: float, g_hi: float, rtol: float = 1e-3) -> float:
+    """The refinement of :func:`first_failure` on a bracket ``g(lo) = g_lo > 0 >= g_hi =
+    g(hi)``, ``lo < hi``: secant steps, each followed by a probe ``0.9 rtol t`` on the other
+    side, a bisection step whenever the previous step shrank the bracket by less than half
+    or ``g_hi <= -1`` (no value to interpolate). Returns the end that passed once the
+    bracket is within ``rtol`` relative [s]."""
     prev = np.inf
     while hi - lo > rtol * lo:
         w = hi - lo
