@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from pfctl import envelope as E
-from pfctl.envelope import level as EL
 from pfctl import paths
 from pfctl import vessel as V
 from pfctl.allocation import Allocator
 from pfctl.control import Controller
+from pfctl.envelope import level as EL
 from pfctl.guidance import KinematicLaw
 from pfctl.simulate import simulate
 from pfctl.spec import InitialState
