@@ -292,6 +292,25 @@ def test_hold_factory_matches_van_loan_on_stacks(circle):
             assert np.allclose(Gam[i], E[:3, 3:], rtol=1e-9, atol=1e-12 * np.abs(E[:3, 3:]).max())
 
 
+@pytest.mark.parametrize("T, delay", [(0.7, 0.0), (0.7, 0.3), (2.0, 2.5)])
+def test_second_input_of_the_local_loop_matches_van_loan(circle, T, delay):
+    """``loop_matrix``'s second input (the target speed, held without delay) takes its
+    ``Gamma`` over ``T`` from the same eigendecomposition as the first: the difference it
+    makes equals scipy's Van Loan ``expm`` (``hold_blocks``) times ``K0``, with and without
+    a fractional delay; the rest of the map is the one without it."""
+    _, design, ves, kin, kappas = circle
+    Ac, Bu, Cu, Bs, Cs = sampled.local_models(design, ves, kin, kappas)[0]
+    with_b0 = sampled.loop_matrix(Ac, Bu, Cu, T, delay, B0=Bs, K0=Cs)
+    without = sampled.loop_matrix(Ac, Bu, Cu, T, delay)
+    ref = sampled.hold_blocks(Ac, Bs, T)[1] @ Cs
+    n = Ac.shape[0]
+    diff = with_b0 - without
+    # the eigendecomposition (condition 6.6e4 here) agrees to cond * eps, as in sec. 10.5
+    assert np.allclose(diff[:n, :n], ref, rtol=1e-9, atol=1e-10 * np.abs(ref).max())
+    assert np.allclose(diff[:, n:], 0.0, atol=1e-10 * np.abs(with_b0).max())
+    assert np.allclose(diff[n:], 0.0, atol=0)
+
+
 def test_norm2_matches_svd():
     rng = np.random.default_rng(3)
     M = rng.normal(size=(50, 6, 4)) * 10.0 ** rng.uniform(-3, 3, (50, 1, 1))

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from .hold import EIG_COND_MAX, hold_blocks, hold_factory  # noqa: F401 - re-exported
 from .polytope import interpolate_W, sym
 
 GRID_POINTS = 1001
@@ -52,65 +53,14 @@ def split_delay(T: float, delay: float) -> tuple[int, float]:
     return m, frac
 
 
-def hold_blocks(A: np.ndarray, B: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(Phi, Gamma) = (e^{A tau}, int_0^tau e^{A s} ds B)`` from one exponential.
-
-    ``expm([[A, B], [0, 0]] tau) = [[Phi, Gamma], [0, I]]`` (Van Loan). ``A`` (..., n, n),
-    ``B`` (..., n, m) (leading axes broadcast; scipy's ``expm`` works on the stack),
-    ``tau`` [s] >= 0. For stacks, :func:`hold_factory` is faster.
-    """
-    A, B = np.asarray(A, float), np.asarray(B, float)
-    n, m = B.shape[-2:]
-    lead = np.broadcast_shapes(A.shape[:-2], B.shape[:-2])
-    G = np.zeros(lead + (n + m, n + m))
-    G[..., :n, :n] = A
-    G[..., :n, n:] = B
-    E = sla.expm(G * tau)
-    return E[..., :n, :n], E[..., :n, n:]
-
-
-EIG_COND_MAX = 1e6
-"""Largest condition number of the eigenvector matrix for which :func:`hold_factory`
-uses the eigendecomposition (rounding error ``~ cond * eps``); beyond it, Van Loan."""
-
-
-def hold_factory(A: np.ndarray, B: np.ndarray):
-    """``hold(tau) -> (Phi, Gamma)`` of :func:`hold_blocks` for ``A`` (n, n) or a stack
-    (N, n, n), ``B`` (N, n, m) or (n, m), from one eigendecomposition reused for every ``tau``.
-
-    ``A = V diag(l) V^-1`` gives ``Phi(t) = V diag(e^{l t}) V^-1`` and ``Gamma(t) =
-    V diag((e^{l t} - 1)/l) V^-1 B`` (``t (1 + l t/2)`` where ``|l t| < 1e-8``), exact
-    for diagonalizable ``A`` (the real part is taken: complex pairs cancel). If some
-    ``V`` has condition number above :data:`EIG_COND_MAX` (nearly defective ``A``) the
-    factory falls back to :func:`hold_blocks` for the whole stack.
-    """
-    A, B = np.asarray(A, float), np.asarray(B, float)
-    if A.ndim == 2:
-        one = hold_factory(A[None], B)
-        return lambda tau: tuple(x[0] for x in one(tau))
-    lam, V = np.linalg.eig(A)
-    if not np.all(np.isfinite(lam)) or np.linalg.cond(V).max() > EIG_COND_MAX:
-        return lambda tau: hold_blocks(A, B, tau)
-    Vi = np.linalg.inv(V)
-    ViB = Vi @ B
-
-    def hold(tau):
-        lt = lam * tau
-        e = np.exp(lt)
-        small = np.abs(lt) < 1e-8
-        g = np.where(small, tau * (1 + 0.5 * lt), np.expm1(lt) / np.where(small, 1.0, lam))
-        return ((V * e[..., None, :]) @ Vi).real, ((V * g[..., None, :]) @ ViB).real
-
-    return hold
-
-
 def n_history(T: float, delay: float) -> int:
     """Number of past inputs in the augmented state: ``m`` or ``m + 1`` (fractional)."""
     m, frac = split_delay(T, delay)
     return m + (1 if frac > 0 else 0)
 
 
-def loop_matrix(A, B, K, T: float, delay: float, B0=None, K0=None) -> np.ndarray:
+def loop_matrix(A, B, K, T: float, delay: float, B0=None, K0=None,
+                hold=None) -> np.ndarray:
     """The one-period map of ``xi_k = (z_k, u_{k-1}, ..., u_{k-n})``.
 
     During ``[t_k, t_k + frac)`` the plant sees ``u_{k-m-1}``, during
@@ -118,7 +68,9 @@ def loop_matrix(A, B, K, T: float, delay: float, B0=None, K0=None) -> np.ndarray
     ``B`` (..., n, r), ``K`` (..., r, n), leading axes broadcast (one map per row).
     Optional ``B0`` (..., n, r0), ``K0`` (..., r0, n): a second input ``w_k = K0 z_k`` held
     over ``[t_k, t_{k+1})`` without delay (the target speed, which the runtime
-    integrates itself). Returns (..., n + r n_history, n + r n_history).
+    integrates itself). ``hold``: :func:`hold_factory` of ``(A, B)`` when already built
+    (it does not depend on ``T``; :class:`Models` keeps one per line). Returns
+    (..., n + r n_history, n + r n_history).
     """
     A, B, K = (np.asarray(a, float) for a in (A, B, K))
     n3, r = B.shape[-2:]
@@ -131,10 +83,21 @@ def loop_matrix(A, B, K, T: float, delay: float, B0=None, K0=None) -> np.ndarray
     def col(j):  # columns of u_{k-j} in xi (j >= 1)
         return slice(n3 + r * (j - 1), n3 + r * j)
 
-    hold = hold_factory(A, B)
-    Phi2, Gam2 = hold(T - frac)
+    if B0 is None:
+        hold = hold_factory(A, B) if hold is None else hold
+        Phi2, Gam2 = hold(T - frac)
+    else:  # the second input's Gamma over T from the same eigendecomposition (a Van
+        # Loan expm of one 7x7 matrix cost 10 ms, the whole factory 0.3 ms)
+        B0 = np.asarray(B0, float)
+        lb = np.broadcast_shapes(B.shape[:-2], B0.shape[:-2])
+        hold = hold_factory(A, np.concatenate([np.broadcast_to(B, lb + B.shape[-2:]),
+                                               np.broadcast_to(B0, lb + B0.shape[-2:])],
+                                              axis=-1))
+        Phi2, GamBB = hold(T - frac)
+        Gam2, Gam0 = GamBB[..., :r], (GamBB if frac == 0 else hold(T)[1])[..., r:]
     if frac > 0:
         Phi1, Gam1 = hold(frac)
+        Gam1 = Gam1[..., :r]
         Psi[..., :n3, :n3] = Phi2 @ Phi1
         Psi[..., :n3, col(m + 1)] = Phi2 @ Gam1
     else:
@@ -144,7 +107,7 @@ def loop_matrix(A, B, K, T: float, delay: float, B0=None, K0=None) -> np.ndarray
     else:
         Psi[..., :n3, col(m)] += Gam2
     if B0 is not None:
-        Psi[..., :n3, :n3] += hold_blocks(A, B0, T)[1] @ K0
+        Psi[..., :n3, :n3] += Gam0 @ K0
     if nh:
         Psi[..., n3:n3 + r, :n3] = K  # u_k becomes u_{(k+1)-1}
         for j in range(1, nh):
@@ -208,7 +171,18 @@ def _scaled_models(design, vessel, theta):
     return Sz @ A @ Szi, Sz @ B @ N, Ni @ K @ Szi
 
 
-def _derivative_bound(As, Bs, Ks, T, delay):
+def derivative_norms(As, Bs, Ks) -> tuple:
+    """The norms :func:`_derivative_bound` needs, which do not depend on ``T``: per grid
+    interval the larger ``|A|_2`` of its ends, ``|A_{i+1} - A_i|_2``, the largest
+    ``|B|_2``, the larger ``|K|_2`` and ``|K_{i+1} - K_i|_2`` (computed once per
+    :class:`Models`)."""
+    an, kn = norm2(As), norm2(Ks)
+    return (np.maximum(an[:-1], an[1:]), norm2(As[1:] - As[:-1]),
+            np.maximum.reduce(norm2(Bs)), np.maximum(kn[:-1], kn[1:]),
+            norm2(Ks[1:] - Ks[:-1]))
+
+
+def _derivative_bound(As, Bs, Ks, T, delay, norms: tuple | None = None):
     """Upper bound of ``h |dPsi_z/dp|_2`` on each grid interval of width ``h`` (scaled).
 
     ``Psi_z`` is the first block row of ``Psi`` (the ``z`` update, not affine in ``p``);
@@ -226,12 +200,7 @@ def _derivative_bound(As, Bs, Ks, T, delay):
     """
     m, frac = split_delay(T, delay)
     nh = m + (1 if frac > 0 else 0)
-    an, kn = norm2(As), norm2(Ks)
-    a = np.maximum(an[:-1], an[1:])
-    a1 = norm2(As[1:] - As[:-1])
-    b = np.maximum.reduce(norm2(Bs))
-    k = np.maximum(kn[:-1], kn[1:])
-    k1 = norm2(Ks[1:] - Ks[:-1])
+    a, a1, b, k, k1 = derivative_norms(As, Bs, Ks) if norms is None else norms
 
     def pieces(t):  # |Phi|, |dPhi|, |Gamma|, |dGamma| for a hold of length t
         e = np.exp(a * t)
@@ -262,18 +231,26 @@ class Models:
     p: np.ndarray
     lines: tuple
     mid: tuple
+    norms: tuple = ()
+    """Per line, :func:`derivative_norms` (empty: computed per check)."""
+    holds: tuple = ()
+    """Per line and then the middle, :func:`hold_factory` of ``(A_s, B_s)`` (empty: built
+    per check)."""
 
 
 def models(design, vessel, n_grid: int = GRID_POINTS) -> Models:
     """:class:`Models` of ``design`` on ``n_grid`` points per ``q`` corner."""
     p, lines = _lines(design, vessel, n_grid)
     mid = np.array([[0.5 * (p[0] + p[-1]), *lines[0][0, 1:]]])
-    return Models(p, tuple(_scaled_models(design, vessel, th) for th in lines),
-                  tuple(a[0] for a in _scaled_models(design, vessel, mid)))
+    mats = tuple(_scaled_models(design, vessel, th) for th in lines)
+    mid_m = tuple(a[0] for a in _scaled_models(design, vessel, mid))
+    return Models(p, mats, mid_m,
+                  tuple(derivative_norms(*li) for li in mats) if p.size > 1 else (),
+                  tuple(hold_factory(A, B) for A, B, _ in mats + (mid_m,)))
 
 
 def check(design, vessel, T: float, delay: float = 0.0, n_grid: int = GRID_POINTS,
-          prepared: Models | None = None) -> SampledCertificate:
+          prepared: Models | None = None, spectral: bool = True) -> SampledCertificate:
     """Check the sampled-data certificate at period ``T`` [s] and delay [s].
 
     ``X`` solves ``Psi_c^T X Psi_c - X = -I`` at the middle of the ``p`` range (first
@@ -285,12 +262,14 @@ def check(design, vessel, T: float, delay: float = 0.0, n_grid: int = GRID_POINT
     sqrt(cond X)``, ``Lambda_i`` from :func:`_derivative_bound`. Anchoring at both ends,
     ``rho(p) <= (r_i + r'_i + c(X) h Lambda_i)/2`` on the interval. ``prepared``: the
     :func:`models` of ``design`` (reused by :func:`t_max` across periods; else built
-    here on ``n_grid`` points).
+    here on ``n_grid`` points). ``spectral`` False: the spectral radius (a report, not
+    part of the margin) is not computed (``nan``; :func:`t_max` needs the margin only).
     """
     mo = prepared if prepared is not None else models(design, vessel, n_grid)
     p = mo.p
     Am, Bm, Km = mo.mid
-    Psi_c = loop_matrix(Am, Bm, Km, T, delay)
+    hold = mo.holds or (None,) * (len(mo.lines) + 1)
+    Psi_c = loop_matrix(Am, Bm, Km, T, delay, hold=hold[-1])
     nh = n_history(T, delay)
     if max(abs(np.linalg.eigvals(Psi_c))) >= 1:
         return SampledCertificate(T, delay, -np.inf, np.inf, np.inf, np.inf,
@@ -303,14 +282,18 @@ def check(design, vessel, T: float, delay: float = 0.0, n_grid: int = GRID_POINT
     Xh, Xhi = U @ np.diag(np.sqrt(w)) @ U.T, U @ np.diag(1.0 / np.sqrt(w)) @ U.T
     cX = float(np.sqrt(w.max() / w.min()))
     rho_grid, rho_bound, sr, worst = 0.0, 0.0, 0.0, float(p[0])
-    for As, Bs, Ks in mo.lines:
-        Psis = loop_matrix(As, Bs, Ks, T, delay)
+    if not spectral:
+        sr = float("nan")
+    for i, (As, Bs, Ks) in enumerate(mo.lines):
+        Psis = loop_matrix(As, Bs, Ks, T, delay, hold=hold[i])
         rho = norm2(Xh @ Psis @ Xhi)
-        sr = max(sr, float(np.abs(np.linalg.eigvals(Psis)).max()))
+        if spectral:
+            sr = max(sr, float(np.abs(np.linalg.eigvals(Psis)).max()))
         if rho.max() > rho_grid:
             rho_grid, worst = float(rho.max()), float(p[np.argmax(rho)])
         if p.size > 1:
-            hlam = _derivative_bound(As, Bs, Ks, T, delay)
+            hlam = _derivative_bound(As, Bs, Ks, T, delay,
+                                     mo.norms[i] if mo.norms else None)
             n3 = As.shape[1]
             lo_mix, hi_mix = Psis[:-1].copy(), Psis[1:].copy()
             lo_mix[:, n3:], hi_mix[:, n3:] = Psis[1:, n3:], Psis[:-1, n3:]
@@ -427,8 +410,8 @@ def t_max(design, vessel, delay: float = 0.0, delay_samples: float | None = None
         return delay_samples * T if delay_samples is not None else delay
 
     mo = models(design, vessel, n_grid)
-    vel = first_failure(lambda T: check(design, vessel, T, d_of(T), prepared=mo).margin,
-                        T_lo, T_hi, rtol)
+    vel = first_failure(lambda T: check(design, vessel, T, d_of(T), prepared=mo,
+                                        spectral=False).margin, T_lo, T_hi, rtol)
     loc = np.inf
     if kin is not None and len(kappas):
         lin = local_models(design, vessel, kin, kappas)
