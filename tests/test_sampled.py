@@ -606,3 +606,22 @@ def test_sampled_derivative_check_uses_whole_pieces_and_catches_a_wrong_rate(
     assert c.status == "pass" and c.detail["stencils"] > 50
     bad = dict(sim, V1dot=1.05 * sim["V1dot"])
     assert check_derivative_sampled(bad, 2e-2, s.simulation).status == "fail"
+
+
+@pytest.mark.parametrize("n", [3, 6, 9, 14])
+def test_numpy_lyapunov_solves_match_scipy(n):
+    """``design.lyap`` (Kronecker form in numpy, scipy above ``KRON_MAX``) against scipy's
+    Schur-based solvers, and the residual of each equation."""
+    from pfctl.design import lyap
+
+    rng = np.random.default_rng(n)
+    A = rng.normal(size=(n, n))
+    Ad = 0.9 * A / np.abs(np.linalg.eigvals(A)).max()        # Schur stable
+    Ac = A - (np.linalg.eigvals(A).real.max() + 0.3) * np.eye(n)  # Hurwitz
+    Q = rng.normal(size=(n, n))
+    Q = Q @ Q.T
+    Xd, Xc = lyap.discrete(Ad, Q), lyap.continuous(Ac, Q)
+    assert np.allclose(Xd, sla.solve_discrete_lyapunov(Ad, Q), rtol=1e-9, atol=1e-10)
+    assert np.allclose(Xc, sla.solve_continuous_lyapunov(Ac, Q), rtol=1e-9, atol=1e-10)
+    assert np.abs(Ad @ Xd @ Ad.T - Xd + Q).max() < 1e-9 * np.abs(Q).max() * np.abs(Xd).max()
+    assert np.abs(Ac @ Xc + Xc @ Ac.T - Q).max() < 1e-9 * np.abs(Q).max() * np.abs(Xc).max()

@@ -6,7 +6,6 @@ No I/O; ``tau`` [s].
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg as sla
 
 
 def hold_blocks(A: np.ndarray, B: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
@@ -22,7 +21,9 @@ def hold_blocks(A: np.ndarray, B: np.ndarray, tau: float) -> tuple[np.ndarray, n
     G = np.zeros(lead + (n + m, n + m))
     G[..., :n, :n] = A
     G[..., :n, n:] = B
-    E = sla.expm(G * tau)
+    from scipy.linalg import expm  # only the fallback of hold_factory (a costly import)
+
+    E = expm(G * tau)
     return E[..., :n, :n], E[..., :n, n:]
 
 

@@ -23,9 +23,8 @@ constants. No I/O. SI units: time constants [s], decay rates [1/s].
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg as sla
 
-from . import sampled
+from . import lyap, sampled
 from .polytope import sym
 
 LAG_DECAY = 1e-4
@@ -83,7 +82,7 @@ def center_X(mo: sampled.Models, T: float) -> np.ndarray | None:
     Ac = augmented(Am, Bm, Km, T)
     if np.linalg.eigvals(Ac).real.max() >= 0:
         return None
-    return sym(sla.solve_continuous_lyapunov(Ac.T, -np.eye(Ac.shape[0])))
+    return sym(lyap.continuous(Ac.T, -np.eye(Ac.shape[0])))
 
 
 def velocity_certificate(mo: sampled.Models, T: float, solver: bool = True):

@@ -28,8 +28,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 
+from . import lyap
 from .hold import EIG_COND_MAX, hold_blocks, hold_factory  # noqa: F401 - re-exported
 from .polytope import interpolate_W, sym
 
@@ -275,7 +275,7 @@ def check(design, vessel, T: float, delay: float = 0.0, n_grid: int = GRID_POINT
         return SampledCertificate(T, delay, -np.inf, np.inf, np.inf, np.inf,
                                   float(0.5 * (p[0] + p[-1])), nh,
                                   np.full(Psi_c.shape, np.nan))
-    X = sym(sla.solve_discrete_lyapunov(Psi_c.T, np.eye(Psi_c.shape[0])))
+    X = sym(lyap.discrete(Psi_c.T, np.eye(Psi_c.shape[0])))
     w, U = np.linalg.eigh(X)
     if w.min() <= 0:
         raise ArithmeticError("discrete Lyapunov solution not positive definite")
