@@ -336,3 +336,25 @@ def test_cell_bound_against_dense_sampling(circle):
     assert r["violations"] == 0 and r["used"] <= 1.0
     assert r["used"] > 0.0  # without the margin the bound fails on the sample
     assert r["points"] > 1e5
+
+
+@pytest.mark.parametrize("slope", [0.2, 0.5, 1.5])
+def test_coarse_level_matches_a_bisection_on_a_power_law(slope):
+    """``_coarse_level`` (Newton steps down from ``hi``, then the bracket) against the
+    closed-form crossing of ``bound(c) = (c / c0)^slope`` and against ``_bisect`` on the
+    same predicate: certified, within ``rtol`` of the crossing, in fewer evaluations."""
+    c0, limit = 37.0, 1 - E.SAT_RTOL
+    calls = []
+
+    def bound(c):
+        calls.append(c)
+        return (c / c0) ** slope
+
+    root = c0 * limit ** (1 / slope)
+    got = EL._coarse_level(bound, 5000.0, limit, rtol=1e-2)
+    n_new = len(calls)
+    assert bound(got) < limit and got >= root * (1 - 1e-2)
+    calls.clear()
+    ref = EL._bisect(lambda c: bound(c) < limit, 5000.0, rtol=1e-2)
+    assert abs(got - ref) <= 1e-2 * root and n_new < len(calls)
+    assert EL._coarse_level(bound, 10.0, limit) == 10.0  # hi certified: hi itself

@@ -401,7 +401,7 @@ def level_limits(m: _Model, curvatures, n: int = 41, memo: dict | None = None) -
     # any level a grid certifies is certified: bracket on a coarse grid, refine on n by
     # log-log Newton steps with the coarse grid's slope (as the current law, 6.10.11)
     coarse = max(n // 2, 11)
-    lo = _bisect(lambda cc: bound(cc, coarse) < 1 - SAT_RTOL, hi, rtol=1e-2)
+    lo = _coarse_level(lambda cc: bound(cc, coarse), hi, 1 - SAT_RTOL)
     if lo >= hi:  # thrust is not what binds below hi: say how far it would go
         lim["thrust"] = _bisect(lambda cc: bound(cc) < 1 - SAT_RTOL, hi * 64, lo=hi)
     elif lo > 0:
@@ -410,6 +410,34 @@ def level_limits(m: _Model, curvatures, n: int = 41, memo: dict | None = None) -
     else:
         lim["thrust"] = 0.0
     return lim
+
+
+def _coarse_level(bound, hi, limit, rtol=1e-2, slope=0.5, steps=12):
+    """Largest ``c`` in ``(0, hi]`` with ``bound(c) < limit`` (``bound`` increasing) to
+    ``rtol``, as the bisection of :func:`_bisect` from ``hi`` decides it, in fewer
+    evaluations: Newton steps on ``log bound`` against ``log c`` down from ``hi`` (first
+    ``slope``, then the secant of the last two evaluations; a step at most a factor 64)
+    until a level passes, then :func:`_largest_below` on the bracket (a certified bound
+    within 0.1 % of ``limit`` ends it early). Falls back to :func:`_bisect` below the last
+    failing level if no level passes within ``steps``; 0.0 if nothing down to 1e-12 does."""
+    la = np.log(limit)
+    x, hx = np.log(hi), float(np.log(bound(hi)))
+    if hx < la:
+        return float(hi)
+    prev = None
+    for _ in range(steps):
+        if prev is not None and abs(x - prev[0]) > 1e-12:
+            sec = (hx - prev[1]) / (x - prev[0])
+            slope = sec if np.isfinite(sec) and sec > 0.02 else slope
+        step = float(np.clip((la - 1e-3 - hx) / slope, -np.log(64.0), -1e-3))
+        prev, x = (x, hx), x + step
+        if x < np.log(1e-12):
+            return 0.0
+        hx = float(np.log(bound(float(np.exp(x)))))
+        if hx < la:
+            return _largest_below(bound, float(np.exp(x)), float(np.exp(prev[0])), limit,
+                                  rtol=rtol, btol=1e-3)
+    return _bisect(lambda cc: bound(cc) < limit, float(np.exp(x)), rtol=rtol)
 
 
 def _largest_below(bound, lo, hi, limit, rtol=5e-3, btol=1e-3):
