@@ -308,15 +308,15 @@ def check(design, vessel, T: float, delay: float = 0.0, n_grid: int = GRID_POINT
 
 
 def recheck_T(design, vessel, T: float, delay: float = 0.0, kin=None, kappas=(),
-              n_grid: int = GRID_POINTS) -> float:
+              n_grid: int = GRID_POINTS, prepared: Models | None = None) -> float:
     """Margin of the sampled-data certificate at ``T`` [s] and ``delay`` [s] (solver-free).
 
     The velocity-loop margin ``1 - rho_bound`` (positive: ``Psi(p)^T X Psi(p) < X`` on the
     whole ``p`` range, every ``q`` corner); with a kinematic law ``kin`` and the path's
     curvatures ``kappas`` also the local whole-loop margin ``1 - local_radius``, and the
-    smaller of the two is returned.
+    smaller of the two is returned. ``prepared``: the :func:`models` on ``n_grid`` points.
     """
-    margin = check(design, vessel, T, delay, n_grid).margin
+    margin = check(design, vessel, T, delay, n_grid, prepared=prepared).margin
     if kin is not None and len(kappas):
         margin = min(margin, 1.0 - local_radius(design, vessel, kin, kappas, T, delay))
     return float(margin)
@@ -389,7 +389,7 @@ def refine(g, lo: float, g_lo: float, hi: float, g_hi: float, rtol: float = 1e-3
 
 def t_max(design, vessel, delay: float = 0.0, delay_samples: float | None = None,
           kin=None, kappas=(), rtol: float = 1e-3, T_lo: float = 1e-3, T_hi: float = 1e3,
-          n_grid: int = GRID_POINTS) -> dict:
+          n_grid: int = GRID_POINTS, prepared: Models | None = None) -> dict:
     """Largest certified sample period [s]: velocity loop, whole loop locally, and both.
 
     ``delay`` [s] fixed, or ``delay_samples`` (delay ``= delay_samples * T``) when given.
@@ -409,7 +409,7 @@ def t_max(design, vessel, delay: float = 0.0, delay_samples: float | None = None
     def d_of(T):
         return delay_samples * T if delay_samples is not None else delay
 
-    mo = models(design, vessel, n_grid)
+    mo = prepared if prepared is not None else models(design, vessel, n_grid)
     vel = first_failure(lambda T: check(design, vessel, T, d_of(T), prepared=mo,
                                         spectral=False).margin, T_lo, T_hi, rtol)
     loc = np.inf
@@ -541,8 +541,9 @@ def summary(design, vessel, kin, kappas, sample_time: float = 0.0,
     runs = [("no_delay", dict(delay=0.0)), ("one_sample", dict(delay_samples=1.0))]
     if delay > 0:
         runs.append(("configured", dict(delay=float(delay))))
+    mo = models(design, vessel)  # shared by every t_max and recheck below
     for key, d in runs:
-        r = t_max(design, vessel, **d, **kw)  # type: ignore[arg-type]
+        r = t_max(design, vessel, **d, **kw, prepared=mo)  # type: ignore[arg-type]
         out[f"T_max_{key}"] = r["T_max"]
         out[f"T_max_{key}_velocity"] = r["velocity"]
         out[f"T_max_{key}_local"] = r["local"]
@@ -554,8 +555,9 @@ def summary(design, vessel, kin, kappas, sample_time: float = 0.0,
         out.pop(f"T_max_configured{key}", None)
     out["T_max_delay"] = float(delay)
     T = REPORT_SAMPLE_TIME
-    out["margin_10hz_no_delay"] = recheck_T(design, vessel, T, 0.0, kin, kappas)
-    out["margin_10hz_one_sample"] = recheck_T(design, vessel, T, T, kin, kappas)
+    out["margin_10hz_no_delay"] = recheck_T(design, vessel, T, 0.0, kin, kappas, prepared=mo)
+    out["margin_10hz_one_sample"] = recheck_T(design, vessel, T, T, kin, kappas, prepared=mo)
     if sample_time > 0:
-        out["sampling_margin"] = recheck_T(design, vessel, sample_time, delay, kin, kappas)
+        out["sampling_margin"] = recheck_T(design, vessel, sample_time, delay, kin, kappas,
+                                           prepared=mo)
     return out

@@ -225,24 +225,30 @@ def _max_decay(attempt, margin_at, poly, box_s, f, upper, tol, margin,
     is then solved as before (C.2 feasibility a quarter tolerance below, min trace Y)
     and rechecked in SI (:func:`certify_c2`); every certified
     attempt is raised to the rate its certificate has in SI
-    (:func:`_raise_to_certified`). When a margin solve fails or the final attempt is not
-    certified, plain bisection (:func:`_bisect`) takes over in the bracket known so far.
-    Returns ``(alpha, attempt)``.
+    (:func:`_raise_to_certified`). The feasibility solve at decay 0 (the certificate of
+    last resort, and the error when C.2 fails there) is made only when it is needed: the
+    margin at 0 below ``margin``, a failed margin solve, or no certified final attempt
+    (one solve fewer on the shipped designs). When a margin solve fails or the final
+    attempt is not certified, plain bisection (:func:`_bisect`) takes over in the bracket
+    known so far. Returns ``(alpha, attempt)``.
     """
-    first = attempt(0.0, f)
-    if not first.certified:
-        raise c2_infeasible(first, objective, 0.0, f)
-    lo, best = _raise_to_certified(poly, first, 0.0, box_s)
+    def at_zero() -> tuple[float, C2Attempt]:  # the certificate at decay 0, or the error
+        first = attempt(0.0, f)
+        if not first.certified:
+            raise c2_infeasible(first, objective, 0.0, f)
+        return _raise_to_certified(poly, first, 0.0, box_s)
+
     a, b = 0.0, upper
     fa, fb = margin_at(a), margin_at(b)
-    if fa is None or fb is None:
-        return _bisect(attempt, poly, box_s, f, lo, upper, best, tol)
+    if fa is None or fb is None or fa < margin:
+        return _bisect(attempt, poly, box_s, f, *at_zero_then(at_zero, upper), tol)
     fa, fb = fa - margin, fb - margin
     if fb >= 0:
         top = attempt(upper, f)
         if top.certified:
             return upper, top
-        return _bisect(attempt, poly, box_s, f, lo, upper, best, tol)
+        return _bisect(attempt, poly, box_s, f, *at_zero_then(at_zero, upper), tol)
+    lo, best = 0.0, None
     side = 0
     for _ in range(MAX_BISECTIONS):  # Illinois converges in far fewer; a hard stop
         if not (b - a > 0.5 * tol and fa >= 0):
@@ -272,10 +278,18 @@ def _max_decay(attempt, margin_at, poly, box_s, f, upper, tol, margin,
         if fin.certified:
             lo, best = _raise_to_certified(poly, fin, trial, box_s)
             break
+    if best is None:  # no certified attempt on the margin path: the one at decay 0
+        lo, best = at_zero()
     hi = max(b, lo)
     if hi - lo > tol:  # the margin path stopped short: bisect what is left
         return _bisect(attempt, poly, box_s, f, lo, hi, best, tol)
     return lo, best
+
+
+def at_zero_then(at_zero, upper: float) -> tuple[float, float, C2Attempt]:
+    """``(lo, upper, best)`` for :func:`_bisect` from the certificate at decay 0."""
+    lo, best = at_zero()
+    return lo, upper, best
 
 
 MAX_BISECTIONS = 40
