@@ -358,3 +358,28 @@ def test_coarse_level_matches_a_bisection_on_a_power_law(slope):
     ref = EL._bisect(lambda c: bound(c) < limit, 5000.0, rtol=1e-2)
     assert abs(got - ref) <= 1e-2 * root and n_new < len(calls)
     assert EL._coarse_level(bound, 10.0, limit) == 10.0  # hi certified: hi itself
+
+
+def test_per_thruster_newton_finds_the_crossing_of_the_maximum_of_two_power_laws():
+    """``_predicted_level_rows`` against the closed form: two thrusters with bounds
+    ``(c / c_i)^s_i`` whose maximum has a kink below the crossing (the first thruster binds
+    below it, the second at it); the level is certified, within ``btol`` of the limit (or
+    ``rtol`` of the crossing), and found in no more evaluations than the Newton step on the
+    maximum (``_predicted_level``) takes."""
+    limit, c1, s1, c2, s2 = 1 - E.SAT_RTOL, 120.0, 0.3, 80.0, 1.1
+    calls = []
+
+    def rows(c):
+        calls.append(c)
+        return np.array([(c / c1) ** s1, (c / c2) ** s2])
+
+    root = min(c1 * limit ** (1 / s1), c2 * limit ** (1 / s2))
+    assert (40.0 / c1) ** s1 > (40.0 / c2) ** s2  # the kink: thruster 1 binds at 40
+    got = EL._predicted_level_rows(rows, 100.0, np.array([0.5, 0.5]), 1e4, limit)
+    n_rows = len(calls)
+    assert rows(got).max() < limit
+    assert rows(got).max() >= limit * (1 - 1e-3) or got >= root * (1 - 5e-3)
+    calls.clear()
+    EL._predicted_level(lambda c: float(rows(c).max()), 100.0, 0.5, 1e4, limit)
+    assert n_rows <= len(calls)
+    assert EL._predicted_level_rows(rows, 5.0, np.array([0.5, 0.5]), 10.0, limit) == 10.0

@@ -392,11 +392,14 @@ def level_limits(m: _Model, curvatures, n: int = 41, memo: dict | None = None) -
     lim = closed_form_limits(m)
     hi = min(lim.values())
 
-    def bound(cc, nn=n):
+    def rows(cc, nn=n):  # per thruster, the largest over the curvatures
         key = (float(cc), nn)
         if key not in memo:
             memo[key] = [_grid_bound(m, cc, k, nn) for k in curvatures]
-        return max(b.max() for b, _ in memo[key])
+        return np.max([b for b, _ in memo[key]], axis=0)
+
+    def bound(cc, nn=n):
+        return float(rows(cc, nn).max())
 
     # any level a grid certifies is certified: bracket on a coarse grid, refine on n by
     # log-log Newton steps with the coarse grid's slope (as the current law, 6.10.11)
@@ -405,8 +408,8 @@ def level_limits(m: _Model, curvatures, n: int = 41, memo: dict | None = None) -
     if lo >= hi:  # thrust is not what binds below hi: say how far it would go
         lim["thrust"] = _bisect(lambda cc: bound(cc) < 1 - SAT_RTOL, hi * 64, lo=hi)
     elif lo > 0:
-        lim["thrust"] = _predicted_level(bound, min(hi, 2 * lo), _coarse_slope(memo, coarse),
-                                         hi, 1 - SAT_RTOL)
+        lim["thrust"] = _predicted_level_rows(rows, min(hi, 2 * lo),
+                                              _coarse_slopes(memo, coarse), hi, 1 - SAT_RTOL)
     else:
         lim["thrust"] = 0.0
     return lim
@@ -517,6 +520,68 @@ def _predicted_level(bound, c0, slope, hi, limit, rtol=5e-3, btol=1e-3, steps=6)
     if a is not None:
         return a[2]
     return _bisect(lambda cc: bound(cc) < limit, b[2], rtol=rtol)
+
+
+def _coarse_slopes(memo: dict, nn: int) -> np.ndarray:
+    """Per thruster, ``d log bound_i / d log c`` of the coarse grid's evaluations
+    (``memo``: ``(c, n) ->`` per-curvature ``(bound, share)``) across the crossing of the
+    limit: the secant between the largest certified level and the smallest one above it
+    (0.25 where it is not positive, or without such a pair)."""
+    pts = sorted((c, np.max([b for b, _ in v], axis=0)) for (c, n), v in memo.items()
+                 if n == nn)
+    below = [p for p in pts if p[1].max() < 1 - SAT_RTOL]
+    above = [p for p in pts if p[1].max() >= 1 - SAT_RTOL]
+    if not below or not above:
+        return np.full(len(pts[0][1]) if pts else 1, 0.25)
+    (c0, b0), (c1, b1) = below[-1], above[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.log(b1 / b0) / np.log(c1 / c0)
+    return np.where(np.isfinite(s) & (s > 0.02), s, 0.25)
+
+
+def _predicted_level_rows(rows, c0, slopes, hi, limit, rtol=5e-3, btol=1e-3, steps=6):
+    """:func:`_predicted_level` with one Newton step per thruster: ``rows(c)`` gives each
+    thruster's bound, each is about a power of ``c`` (``slopes``, then the secant of the
+    last two fine evaluations, per thruster), and the next level is where the first of
+    them reaches the target ``btol / 2`` below ``limit``. The maximum over thrusters has a
+    kink where the binding thruster changes (paper_circle: thruster 1 below 75 m^2,
+    thruster 4 above), which a Newton step on the maximum does not see. Stops as
+    :func:`_largest_below` decides (a certified bound within ``btol`` of ``limit``, or a
+    bracket within ``rtol``); a step that leaves the bracket hands it to
+    :func:`_largest_below`. Every returned level is one ``rows`` certified (``hi`` itself if
+    it is)."""
+    def bound(cc):
+        return float(np.max(rows(cc)))
+
+    la, lh, tgt = np.log(limit), np.log(hi), np.log(limit) - 0.5 * btol
+    slopes = np.asarray(slopes, float)
+    a = b = prev = None                   # (log c, c): certified, not
+    x = min(np.log(c0), lh)
+    for _ in range(steps):
+        cx = float(hi) if x >= lh else float(np.exp(x))  # hi itself, not exp(log(hi))
+        hv = np.log(np.maximum(np.asarray(rows(cx), float), 1e-300))
+        if hv.max() < la:
+            a = (x, cx) if a is None or x > a[0] else a
+            if hv.max() >= la - btol or x >= lh:
+                return cx
+        else:
+            b = (x, cx) if b is None or x < b[0] else b
+        if a is not None and b is not None and b[0] - a[0] <= rtol:
+            return a[1]
+        if prev is not None and abs(x - prev[0]) > 1e-9:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                sec = (hv - prev[1]) / (x - prev[0])
+            slopes = np.where(np.isfinite(sec) & (sec > 0.02), sec, slopes)
+        prev = (x, hv)
+        xn = x + float(np.clip(np.min((tgt - hv) / slopes), -np.log(2), np.log(2)))
+        if a is not None and b is not None and not a[0] < xn < b[0]:
+            return _largest_below(bound, a[1], b[1], limit, rtol, btol)
+        x = min(xn, lh)
+    if a is not None and b is not None:
+        return _largest_below(bound, a[1], b[1], limit, rtol, btol)
+    if a is not None:
+        return a[1]
+    return _bisect(lambda cc: bound(cc) < limit, b[1], rtol=rtol)
 
 
 def _box(c, law, P, mu):
