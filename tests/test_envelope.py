@@ -13,6 +13,7 @@ from pfctl import vessel as V
 from pfctl.allocation import Allocator
 from pfctl.control import Controller
 from pfctl.envelope import level as EL
+from pfctl.envelope import search as ES
 from pfctl.guidance import KinematicLaw
 from pfctl.simulate import simulate
 from pfctl.spec import InitialState
@@ -351,13 +352,13 @@ def test_coarse_level_matches_a_bisection_on_a_power_law(slope):
         return (c / c0) ** slope
 
     root = c0 * limit ** (1 / slope)
-    got = EL._coarse_level(bound, 5000.0, limit, rtol=1e-2)
+    got = ES.coarse_level(bound, 5000.0, limit, rtol=1e-2)
     n_new = len(calls)
     assert bound(got) < limit and got >= root * (1 - 1e-2)
     calls.clear()
-    ref = EL._bisect(lambda c: bound(c) < limit, 5000.0, rtol=1e-2)
+    ref = ES.bisect(lambda c: bound(c) < limit, 5000.0, rtol=1e-2)
     assert abs(got - ref) <= 1e-2 * root and n_new < len(calls)
-    assert EL._coarse_level(bound, 10.0, limit) == 10.0  # hi certified: hi itself
+    assert ES.coarse_level(bound, 10.0, limit) == 10.0  # hi certified: hi itself
 
 
 def test_per_thruster_newton_finds_the_crossing_of_the_maximum_of_two_power_laws():
@@ -375,11 +376,11 @@ def test_per_thruster_newton_finds_the_crossing_of_the_maximum_of_two_power_laws
 
     root = min(c1 * limit ** (1 / s1), c2 * limit ** (1 / s2))
     assert (40.0 / c1) ** s1 > (40.0 / c2) ** s2  # the kink: thruster 1 binds at 40
-    got = EL._predicted_level_rows(rows, 100.0, np.array([0.5, 0.5]), 1e4, limit)
+    got = ES.predicted_level_rows(rows, 100.0, np.array([0.5, 0.5]), 1e4, limit)
     n_rows = len(calls)
     assert rows(got).max() < limit
     assert rows(got).max() >= limit * (1 - 1e-3) or got >= root * (1 - 5e-3)
     calls.clear()
-    EL._predicted_level(lambda c: float(rows(c).max()), 100.0, 0.5, 1e4, limit)
+    ES.predicted_level(lambda c: float(rows(c).max()), 100.0, 0.5, 1e4, limit)
     assert n_rows <= len(calls)
-    assert EL._predicted_level_rows(rows, 5.0, np.array([0.5, 0.5]), 10.0, limit) == 10.0
+    assert ES.predicted_level_rows(rows, 5.0, np.array([0.5, 0.5]), 10.0, limit) == 10.0

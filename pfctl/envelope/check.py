@@ -12,7 +12,16 @@ from typing import Any
 import numpy as np
 
 from . import current_check, current_env
-from .level import LAW_REASON, SAT_RTOL, Envelope, _model, applied, compute, recheck_verdict
+from .level import (
+    LAW_REASON,
+    SAT_RTOL,
+    Envelope,
+    _model,
+    applied,
+    compute,
+    design_limits,
+    recheck_verdict,
+)
 from .starts import state_from_errors
 from .states import built, from_spec, not_covered, start_inside
 
@@ -181,8 +190,11 @@ def design_attrs(design, spec) -> dict:
     if not spec.verify.envelope or LAW_REASON in not_covered(spec):
         return {}
     n = spec.verify.envelope_grid
-    env = envelope_of(design, spec, n=n, use_stored=False)
-    return dict(envelope_limits=json.dumps(env.limits), envelope_grid=n)
+    if spec.simulation.law == CURRENT_LAW:  # its search shares grids with verify's
+        lim = envelope_of(design, spec, n=n, use_stored=False).limits
+    else:  # the limits only: no box, no start check (verify builds those)
+        lim = design_limits(design, *built(spec), n=n)
+    return dict(envelope_limits=json.dumps(lim), envelope_grid=n)
 
 
 def envelope_of(design, spec, built_model=None, n: int | None = None,

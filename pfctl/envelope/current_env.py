@@ -25,15 +25,15 @@ from .level import (
     SAT_RTOL,
     Y1_SIDE,
     Envelope,
-    _bisect,
     _box,
     _cell_bound,
     _coarse_slope,
     _model,
-    _predicted_level,
     assemble,
     z_bound,
 )
+from .search import bisect as _bisect
+from .search import predicted_level as _predicted_level
 from .starts import start_box
 
 N_C = 9

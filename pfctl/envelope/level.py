@@ -29,6 +29,9 @@ from ..control import Controller
 from ..guidance import KinematicLaw
 from .extra import extra_force
 from .interval import certify
+from .search import bisect as _bisect
+from .search import coarse_level as _coarse_level
+from .search import coarse_slope, coarse_slopes, predicted_level_rows
 from .starts import start_box
 
 SAT_RTOL = 1e-6
@@ -354,20 +357,9 @@ def _cell_bound(F):
 
 
 # ------------------------------------------------------------------ the level
-def _bisect(ok, hi, rtol=1e-3, lo=0.0):
-    """Largest ``c`` in ``[lo, hi]`` with ``ok(c)`` (``ok`` monotone), to ``rtol``."""
-    if ok(hi):
-        return hi
-    if lo <= 0:
-        lo = 0.5 * hi
-        while not ok(lo):
-            hi, lo = lo, 0.5 * lo
-            if lo < 1e-12:
-                return 0.0
-    while hi - lo > rtol * lo:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-    return lo
+def _coarse_slope(memo: dict, nn: int) -> float:
+    """:func:`pfctl.envelope.search.coarse_slope` at the saturation limit."""
+    return coarse_slope(memo, nn, 1 - SAT_RTOL)
 
 
 def closed_form_limits(m: _Model) -> dict:
@@ -408,180 +400,12 @@ def level_limits(m: _Model, curvatures, n: int = 41, memo: dict | None = None) -
     if lo >= hi:  # thrust is not what binds below hi: say how far it would go
         lim["thrust"] = _bisect(lambda cc: bound(cc) < 1 - SAT_RTOL, hi * 64, lo=hi)
     elif lo > 0:
-        lim["thrust"] = _predicted_level_rows(rows, min(hi, 2 * lo),
-                                              _coarse_slopes(memo, coarse), hi, 1 - SAT_RTOL)
+        lim["thrust"] = predicted_level_rows(rows, min(hi, 2 * lo),
+                                             coarse_slopes(memo, coarse, 1 - SAT_RTOL), hi,
+                                             1 - SAT_RTOL)
     else:
         lim["thrust"] = 0.0
     return lim
-
-
-def _coarse_level(bound, hi, limit, rtol=1e-2, slope=0.5, steps=12):
-    """Largest ``c`` in ``(0, hi]`` with ``bound(c) < limit`` (``bound`` increasing) to
-    ``rtol``, as the bisection of :func:`_bisect` from ``hi`` decides it, in fewer
-    evaluations: Newton steps on ``log bound`` against ``log c`` down from ``hi`` (first
-    ``slope``, then the secant of the last two evaluations; a step at most a factor 64)
-    until a level passes, then :func:`_largest_below` on the bracket (a certified bound
-    within 0.1 % of ``limit`` ends it early). Falls back to :func:`_bisect` below the last
-    failing level if no level passes within ``steps``; 0.0 if nothing down to 1e-12 does."""
-    la = np.log(limit)
-    x, hx = np.log(hi), float(np.log(bound(hi)))
-    if hx < la:
-        return float(hi)
-    prev = None
-    for _ in range(steps):
-        if prev is not None and abs(x - prev[0]) > 1e-12:
-            sec = (hx - prev[1]) / (x - prev[0])
-            slope = sec if np.isfinite(sec) and sec > 0.02 else slope
-        step = float(np.clip((la - 1e-3 - hx) / slope, -np.log(64.0), -1e-3))
-        prev, x = (x, hx), x + step
-        if x < np.log(1e-12):
-            return 0.0
-        hx = float(np.log(bound(float(np.exp(x)))))
-        if hx < la:
-            return _largest_below(bound, float(np.exp(x)), float(np.exp(prev[0])), limit,
-                                  rtol=rtol, btol=1e-3)
-    return _bisect(lambda cc: bound(cc) < limit, float(np.exp(x)), rtol=rtol)
-
-
-def _largest_below(bound, lo, hi, limit, rtol=5e-3, btol=1e-3):
-    """Largest ``c`` in ``[lo, hi]`` with ``bound(c) < limit``, ``bound`` increasing.
-
-    ``lo`` is known to be certified. Regula falsi (Illinois) on ``log bound`` against
-    ``log c`` (the bound grows about like a power of ``c``): a few grid evaluations
-    instead of the eight of a bisection to 0.5 %. Stops when the bracket is within
-    ``rtol`` or the certified end's bound is within ``btol`` of ``limit``.
-    """
-    def h(c):
-        return float(np.log(bound(c) / limit))
-
-    a, b = np.log(lo), np.log(hi)
-    ha, hb = h(lo), h(hi)
-    if hb < 0:
-        return hi
-    if not ha < 0:  # the fine grid is more pessimistic than the coarse one here
-        return _bisect(lambda cc: bound(cc) < limit, lo, rtol=rtol)
-    wa, wb, side = ha, hb, 0          # Illinois: halve the weight of a stuck end
-    while b - a > rtol and ha < -btol:
-        x = b - wb * (b - a) / (wb - wa)
-        x = min(max(x, a + 0.05 * (b - a)), b - 0.05 * (b - a))  # keep inside the bracket
-        hx = h(np.exp(x))
-        if hx < 0:
-            a, ha, wa = x, hx, hx
-            wb = wb / 2 if side == -1 else wb
-            side = -1
-        else:
-            b, hb, wb = x, hx, hx
-            wa = wa / 2 if side == 1 else wa
-            side = 1
-    return float(np.exp(a))
-
-
-def _coarse_slope(memo: dict, nn: int) -> float:
-    """``d log bound / d log c`` of the coarse grid's evaluations (``memo``: ``(c, n) ->``
-    per-curvature bounds) across its crossing of the limit: the secant between the largest
-    certified level and the smallest one above it (0.25 if there is no such pair)."""
-    pts = sorted((c, max(b.max() for b, _ in v)) for (c, n), v in memo.items() if n == nn)
-    below = [p for p in pts if p[1] < 1 - SAT_RTOL]
-    above = [p for p in pts if p[1] >= 1 - SAT_RTOL]
-    if not below or not above:
-        return 0.25
-    (c0, b0), (c1, b1) = below[-1], above[0]
-    s = np.log(b1 / b0) / np.log(c1 / c0)
-    return float(s) if np.isfinite(s) and s > 0.02 else 0.25
-
-
-def _predicted_level(bound, c0, slope, hi, limit, rtol=5e-3, btol=1e-3, steps=6):
-    """Largest ``c`` in ``(0, hi]`` with ``bound(c) < limit`` (``bound`` increasing), as
-    :func:`_largest_below` decides it (bracket within ``rtol`` or a
-    certified bound within ``btol`` of ``limit``), from a first guess ``c0``: Newton steps on
-    ``log bound`` against ``log c`` with the coarse grid's slope (then the secant of the
-    fine evaluations), aimed at ``btol / 2`` below the limit, until a certified end is
-    within ``btol`` (usually one step) or the limit is bracketed (then Illinois on the
-    bracket). Every returned level is one ``bound`` certified (``hi`` itself if it is)."""
-    la, lh, tgt = np.log(limit), np.log(hi), np.log(limit) - 0.5 * btol
-    a = b = prev = None                   # (log c, log bound, c): certified, not
-    x = min(np.log(c0), lh)
-    for _ in range(steps):
-        cx = float(hi) if x >= lh else float(np.exp(x))  # hi itself, not exp(log(hi))
-        hx = float(np.log(bound(cx)))
-        if hx < la:
-            a = (x, hx, cx) if a is None or x > a[0] else a
-            if hx >= la - btol or x >= lh:
-                return cx
-        else:
-            b = (x, hx, cx) if b is None or x < b[0] else b
-        if a is not None and b is not None:
-            return _largest_below(bound, a[2], b[2], limit, rtol, btol)
-        if prev is not None and abs(x - prev[0]) > 1e-9:  # then the secant of the grid
-            sec = (hx - prev[1]) / (x - prev[0])
-            slope = sec if np.isfinite(sec) and sec > 0 else slope
-        prev = (x, hx)
-        x = min(x + float(np.clip((tgt - hx) / slope, -np.log(2), np.log(2))), lh)
-    if a is not None:
-        return a[2]
-    return _bisect(lambda cc: bound(cc) < limit, b[2], rtol=rtol)
-
-
-def _coarse_slopes(memo: dict, nn: int) -> np.ndarray:
-    """Per thruster, ``d log bound_i / d log c`` of the coarse grid's evaluations
-    (``memo``: ``(c, n) ->`` per-curvature ``(bound, share)``) across the crossing of the
-    limit: the secant between the largest certified level and the smallest one above it
-    (0.25 where it is not positive, or without such a pair)."""
-    pts = sorted((c, np.max([b for b, _ in v], axis=0)) for (c, n), v in memo.items()
-                 if n == nn)
-    below = [p for p in pts if p[1].max() < 1 - SAT_RTOL]
-    above = [p for p in pts if p[1].max() >= 1 - SAT_RTOL]
-    if not below or not above:
-        return np.full(len(pts[0][1]) if pts else 1, 0.25)
-    (c0, b0), (c1, b1) = below[-1], above[0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.log(b1 / b0) / np.log(c1 / c0)
-    return np.where(np.isfinite(s) & (s > 0.02), s, 0.25)
-
-
-def _predicted_level_rows(rows, c0, slopes, hi, limit, rtol=5e-3, btol=1e-3, steps=6):
-    """:func:`_predicted_level` with one Newton step per thruster: ``rows(c)`` gives each
-    thruster's bound, each is about a power of ``c`` (``slopes``, then the secant of the
-    last two fine evaluations, per thruster), and the next level is where the first of
-    them reaches the target ``btol / 2`` below ``limit``. The maximum over thrusters has a
-    kink where the binding thruster changes (paper_circle: thruster 1 below 75 m^2,
-    thruster 4 above), which a Newton step on the maximum does not see. Stops as
-    :func:`_largest_below` decides (a certified bound within ``btol`` of ``limit``, or a
-    bracket within ``rtol``); a step that leaves the bracket hands it to
-    :func:`_largest_below`. Every returned level is one ``rows`` certified (``hi`` itself if
-    it is)."""
-    def bound(cc):
-        return float(np.max(rows(cc)))
-
-    la, lh, tgt = np.log(limit), np.log(hi), np.log(limit) - 0.5 * btol
-    slopes = np.asarray(slopes, float)
-    a = b = prev = None                   # (log c, c): certified, not
-    x = min(np.log(c0), lh)
-    for _ in range(steps):
-        cx = float(hi) if x >= lh else float(np.exp(x))  # hi itself, not exp(log(hi))
-        hv = np.log(np.maximum(np.asarray(rows(cx), float), 1e-300))
-        if hv.max() < la:
-            a = (x, cx) if a is None or x > a[0] else a
-            if hv.max() >= la - btol or x >= lh:
-                return cx
-        else:
-            b = (x, cx) if b is None or x < b[0] else b
-        if a is not None and b is not None and b[0] - a[0] <= rtol:
-            return a[1]
-        if prev is not None and abs(x - prev[0]) > 1e-9:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                sec = (hv - prev[1]) / (x - prev[0])
-            slopes = np.where(np.isfinite(sec) & (sec > 0.02), sec, slopes)
-        prev = (x, hv)
-        xn = x + float(np.clip(np.min((tgt - hv) / slopes), -np.log(2), np.log(2)))
-        if a is not None and b is not None and not a[0] < xn < b[0]:
-            return _largest_below(bound, a[1], b[1], limit, rtol, btol)
-        x = min(xn, lh)
-    if a is not None and b is not None:
-        return _largest_below(bound, a[1], b[1], limit, rtol, btol)
-    if a is not None:
-        return a[1]
-    return _bisect(lambda cc: bound(cc) < limit, b[1], rtol=rtol)
 
 
 def _box(c, law, P, mu):
@@ -618,6 +442,31 @@ def _box(c, law, P, mu):
                 velocity_error_max=[float(v) for v in h])
 
 
+def proven_limits(m: _Model, curvatures, n: int = 41, memo: dict | None = None):
+    """:func:`level_limits`, then the level proven (:func:`rigorous_bound`): if the
+    estimate's level is refuted, the largest proven one (bisection on the proven
+    predicate). Returns ``(limits, (thrust_bound, proven))`` at the binding level."""
+    lim = level_limits(m, curvatures, n, memo)
+    c = float(min(lim.values()))
+    rig = rigorous_bound(m, c, curvatures, n) if c > 0 else (np.zeros(len(m.f_max)), True)
+    if not rig[1]:  # the estimate's level is refuted: the proven one
+        lim["thrust"] = _bisect(lambda cc: rigorous_bound(m, cc, curvatures, n)[1],
+                                lim["thrust"], rtol=5e-3)
+        c = float(min(lim.values()))
+        rig = rigorous_bound(m, c, curvatures, n) if c > 0 else (np.zeros(len(m.f_max)), True)
+    return lim, rig
+
+
+def design_limits(design, vessel, path, law: KinematicLaw, allocator=None,
+                  n: int = 41) -> dict:
+    """The level limits ``pfctl design`` stores (:func:`proven_limits`), without the
+    user-facing box and start check of :func:`compute` (design.h5 keeps the limits only;
+    verify rebuilds the envelope from them)."""
+    m = _model(design, vessel, law, allocator)
+    curv = tuple(float(k) for k in np.unique(np.asarray(path.k, float)))
+    return {k: float(v) for k, v in proven_limits(m, curv, n)[0].items()}
+
+
 def compute(design, vessel, path, law: KinematicLaw, allocator=None, n: int = 41,
             limits: dict | None = None) -> Envelope:
     """The envelope of a design on a built vessel, path, kinematic law and allocator
@@ -632,18 +481,13 @@ def compute(design, vessel, path, law: KinematicLaw, allocator=None, n: int = 41
     curv = tuple(float(k) for k in np.unique(np.asarray(path.k, float)))
     memo: dict = {}
     if limits is None:
-        lim = level_limits(m, curv, n, memo)
+        lim, rig = proven_limits(m, curv, n, memo)
     else:
         lim = dict({k: float(v) for k, v in limits.items()}, **closed_form_limits(m))
+        c = float(min(lim.values()))
+        rig = rigorous_bound(m, c, curv, n) if c > 0 else (np.zeros(len(m.f_max)), True)
     binding = min(lim, key=lim.get)
     c = float(lim[binding])
-    rig = rigorous_bound(m, c, curv, n) if c > 0 else (np.zeros(len(m.f_max)), True)
-    if limits is None and not rig[1]:  # the estimate's level is refuted: the proven one
-        lim["thrust"] = _bisect(lambda cc: rigorous_bound(m, cc, curv, n)[1],
-                                lim["thrust"], rtol=5e-3)
-        binding = min(lim, key=lim.get)
-        c = float(lim[binding])
-        rig = rigorous_bound(m, c, curv, n) if c > 0 else (np.zeros(len(m.f_max)), True)
     bounds = memo.get((c, n)) or [_grid_bound(m, c, k, n) for k in curv]
     k = np.argmax([b for b, _ in bounds], axis=0)
     tb_est = np.array([bounds[kk][0][i] for i, kk in enumerate(k)])
