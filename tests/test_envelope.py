@@ -384,3 +384,21 @@ def test_per_thruster_newton_finds_the_crossing_of_the_maximum_of_two_power_laws
     ES.predicted_level(lambda c: float(rows(c).max()), 100.0, 0.5, 1e4, limit)
     assert n_rows <= len(calls)
     assert ES.predicted_level_rows(rows, 5.0, np.array([0.5, 0.5]), 10.0, limit) == 10.0
+
+
+@pytest.mark.slow
+def test_quick_proof_of_design_implies_the_standard_proof_of_verify(circle):
+    """``quick_proof`` (half the start grid, one more bisection) proves the level
+    ``pfctl design`` stores; the standard proof that verify runs at the stored level holds
+    wherever the quick one does (nested cells, inclusion-monotone enclosures), here at the
+    level and just above; at twice the level both refute it."""
+    c = circle
+    m = E._model(c["design"], c["ves"], c["law"], c["al"])
+    curv, lvl = c["env"].curvatures, c["env"].level
+    for k in (1.0, 1.002):
+        q = EL.quick_proof(m, k * lvl, curv, 41)
+        if q[1]:
+            assert EL.rigorous_bound(m, k * lvl, curv, 41)[1]
+    assert EL.quick_proof(m, lvl, curv, 41)[1]
+    assert not EL.quick_proof(m, 2 * lvl, curv, 41)[1]
+    assert not EL.rigorous_bound(m, 2 * lvl, curv, 41)[1]

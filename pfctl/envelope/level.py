@@ -442,13 +442,40 @@ def _box(c, law, P, mu):
                 velocity_error_max=[float(v) for v in h])
 
 
-def proven_limits(m: _Model, curvatures, n: int = 41, memo: dict | None = None):
-    """:func:`level_limits`, then the level proven (:func:`rigorous_bound`): if the
-    estimate's level is refuted, the largest proven one (bisection on the proven
-    predicate). Returns ``(limits, (thrust_bound, proven))`` at the binding level."""
+QUICK_DEPTH = 4
+"""Bisections of :func:`quick_proof` on its start grid of half the steps (one more than
+:func:`rigorous_bound`'s three: the same finest cells)."""
+
+
+def quick_proof(m: _Model, c: float, curvatures, n: int) -> tuple[np.ndarray, bool]:
+    """:func:`rigorous_bound` for ``pfctl design``'s level: first from a start grid with
+    half the steps and one more bisection (the cells of both nest, and the finest are the
+    same), which proves paper_circle's level in 35 000 cell enclosures instead of 58 000;
+    if that does not prove it, :func:`rigorous_bound` decides. A proof on any grid is a
+    proof. Interval enclosures are inclusion-monotone, so every cell of the standard grid
+    lies in a proven cell of the quick one or is split into the same children (``tests/
+    test_envelope.py``: verify's proof at the stored level holds when this one does).
+    The bound returned is the quick grid's (looser for thrusters far from the limit);
+    verify reports its own."""
+    nq = (n - 1) // 2 + 1
+    if (n - 1) % 4 or nq < 11:  # the grids do not nest: the standard proof only
+        return rigorous_bound(m, c, curvatures, n)
+    rs = [certify(m, c, k, nq, 1 - SAT_RTOL, max_depth=QUICK_DEPTH) for k in curvatures]
+    if all(r["certified"] for r in rs):
+        return np.max([r["bound"] for r in rs], axis=0), True
+    return rigorous_bound(m, c, curvatures, n)
+
+
+def proven_limits(m: _Model, curvatures, n: int = 41, memo: dict | None = None,
+                  quick: bool = False):
+    """:func:`level_limits`, then the level proven (:func:`rigorous_bound`, or first
+    :func:`quick_proof` with ``quick``): if the estimate's level is refuted, the largest
+    proven one (bisection on :func:`rigorous_bound`). Returns ``(limits, (thrust_bound,
+    proven))`` at the binding level."""
     lim = level_limits(m, curvatures, n, memo)
     c = float(min(lim.values()))
-    rig = rigorous_bound(m, c, curvatures, n) if c > 0 else (np.zeros(len(m.f_max)), True)
+    proof = quick_proof if quick else rigorous_bound
+    rig = proof(m, c, curvatures, n) if c > 0 else (np.zeros(len(m.f_max)), True)
     if not rig[1]:  # the estimate's level is refuted: the proven one
         lim["thrust"] = _bisect(lambda cc: rigorous_bound(m, cc, curvatures, n)[1],
                                 lim["thrust"], rtol=5e-3)
@@ -464,7 +491,7 @@ def design_limits(design, vessel, path, law: KinematicLaw, allocator=None,
     verify rebuilds the envelope from them)."""
     m = _model(design, vessel, law, allocator)
     curv = tuple(float(k) for k in np.unique(np.asarray(path.k, float)))
-    return {k: float(v) for k, v in proven_limits(m, curv, n)[0].items()}
+    return {k: float(v) for k, v in proven_limits(m, curv, n, quick=True)[0].items()}
 
 
 def compute(design, vessel, path, law: KinematicLaw, allocator=None, n: int = 41,
