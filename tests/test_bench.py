@@ -63,3 +63,4 @@ def test_floors_and_baseline_are_measured():
     from pfctl.bench import baseline_loop, numpy_floor, python_floor
 
     assert baseline_loop() > 0 and python_floor() > 0 and numpy_floor(rows=8) > 0
+
