@@ -56,7 +56,8 @@ def hold_factory(A: np.ndarray, B: np.ndarray):
         return lambda tau: hold_blocks(A, B, tau)
     # cond_2(V) <= |V|_F |V^-1|_F: an upper bound from the inverse needed anyway (the
     # SVD of np.linalg.cond cost as much as the eigendecomposition)
-    cond = np.linalg.norm(V, axis=(-2, -1)) * np.linalg.norm(Vi, axis=(-2, -1))
+    with np.errstate(over="ignore", invalid="ignore"):  # a near-defective A: inf, Van Loan
+        cond = np.linalg.norm(V, axis=(-2, -1)) * np.linalg.norm(Vi, axis=(-2, -1))
     if not np.all(np.isfinite(cond)) or cond.max() > EIG_COND_MAX:
         return lambda tau: hold_blocks(A, B, tau)
     ViB = Vi @ B
