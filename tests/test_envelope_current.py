@@ -96,6 +96,24 @@ def test_extra_force_enters_the_bound_in_one_place(cur):
     assert np.allclose(a2 - a1, (np.abs(m.T_pinv) @ tx)[None]) and np.allclose(b1, b2)
 
 
+def test_node_bound_without_the_H_stack_matches_the_split(cur):
+    """``thrust_bound_at`` (``level.bound_terms``, no ``(n, 2, nt, 3)`` stack) against
+    ``z_bound`` of ``force_terms``' split plus ``|Gf| vdot_max``, at random nodes and
+    estimates: the same numbers to rounding."""
+    from pfctl.envelope import level as EL
+
+    m, claw = cur["m"], cur["env"].claw
+    rng = np.random.default_rng(4)
+    n = 300
+    s1, y1, e = rng.uniform(-8, 8, n), rng.uniform(-8, 8, n), rng.uniform(-0.1, 0.1, n)
+    cs, cy = rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n)
+    a, b = CE.thrust_bound_at(m, claw, s1, y1, e, 1 / 300, cs, cy, 2e-4)
+    f0, H, cz, Gf = CE.force_terms(m, claw, s1, y1, e, 1 / 300, cs, cy)
+    a_ref, b_ref = EL.z_bound(m, f0, H, cz)
+    a_ref = a_ref + np.linalg.norm(Gf, axis=-1) * 2e-4
+    assert np.allclose(a, a_ref, rtol=1e-12, atol=0) and np.allclose(b, b_ref, rtol=1e-12)
+
+
 def test_recheck_passes_and_fails_for_the_doubled_level(cur):
     c = cur
     args = (c["env"], c["design"], c["ves"], c["path"], c["law"], c["al"])

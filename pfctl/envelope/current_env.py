@@ -30,7 +30,7 @@ from .level import (
     _coarse_slope,
     _model,
     assemble,
-    z_bound,
+    bound_terms,
 )
 from .search import bisect as _bisect
 from .search import predicted_level as _predicted_level
@@ -172,9 +172,10 @@ def force_terms(m, claw, s1, y1, e, kappa, cs, cy):
 def thrust_bound_at(m, claw, s1, y1, e, kappa, cs, cy, vdot_max: float):
     """``(A0, beta)`` with ``|f_i| <= A0_i + rho beta_i`` on ``z^T P z <= rho^2`` and
     ``|Vu_dot| <= vdot_max`` [m/s^2]: ``A0 = |f0| + extra + |Gf_i| vdot_max``."""
-    f0, H, cz, Gf = force_terms(m, claw, s1, y1, e, kappa, cs, cy)
-    A0, beta = z_bound(m, f0, H, cz)
-    return A0 + np.linalg.norm(Gf, axis=-1) * vdot_max, beta
+    _, phi, g0, g, G, L = kinematic_terms(claw, s1, y1, e, kappa, cs, cy)
+    A0, beta = bound_terms(m, phi, g0, g, L)  # z_bound of force_terms' split, without H
+    Tm = m.T_pinv @ m.ctrl.vessel.B_u @ m.ctrl.Binv
+    return A0 + np.abs(Tm[:, 2])[None, :] * np.linalg.norm(G, axis=-1)[:, None] * vdot_max, beta
 
 
 def _grid_bound(m, claw, c: float, kappa: float, n: int, vdot_max: float, n_c: int = N_C,
