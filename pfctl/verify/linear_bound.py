@@ -119,7 +119,11 @@ def peak_gains(A, B, groups, row: int = 1) -> np.ndarray:
     vals = (rows[:-1] @ EkB.transpose(1, 0, 2).reshape(A.shape[0], -1)).reshape(
         -1, B.shape[1])
     vals = np.vstack([vals, rows[-1] @ B])
-    a = np.column_stack([np.linalg.norm(vals[:, g], axis=1) for g in groups])
+    # the 2-norm of each group, as np.linalg.norm(vals[:, g], axis=1) computes it
+    # (sqrt of the sum of squares; one square per element), without its per-call overhead
+    sq = vals * vals
+    a = np.column_stack([np.sqrt(sq[:, g[0]]) if len(g) == 1 else
+                         np.sqrt(np.add.reduce(sq[:, g], axis=1)) for g in groups])
     return dt * (a[1:-1].sum(axis=0) + 0.5 * (a[0] + a[-1]))
 
 
@@ -128,9 +132,28 @@ TAIL_FRACTION = 0.25
 with (the disturbance measured there)."""
 
 
+_NOMINAL: dict = {}
+"""(vessel, guidance, path, law, id(design)) -> (design, loop): :func:`nominal_loop` of the
+last designs (a sweep's chunk asks for the same loop for every scenario)."""
+
+
 def nominal_loop(spec, design):
     """The nominal closed loop the bounds linearize: the design's law on the nominal
-    vessel, ideal actuators (no allocation, no limits)."""
+    vessel, ideal actuators (no allocation, no limits). Remembered for the last few
+    designs (the loop is immutable; it depends on the spec only through these
+    sections)."""
+    key = (spec.vessel, spec.guidance, spec.path, spec.simulation.law, id(design))
+    hit = _NOMINAL.get(key)
+    if hit is not None and hit[0] is design:
+        return hit[1]
+    if len(_NOMINAL) >= 4:
+        _NOMINAL.clear()
+    loop = _nominal_loop(spec, design)
+    _NOMINAL[key] = (design, loop)
+    return loop
+
+
+def _nominal_loop(spec, design):
     from ..closedloop import ClosedLoop
     from ..control import Controller
     from ..guidance import KinematicLaw

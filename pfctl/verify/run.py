@@ -12,7 +12,7 @@ import numpy as np
 from ..build import build
 from ..closedloop import IX_S
 from ..guidance import KinematicLaw
-from .checks import Check, Status
+from .checks import FAIL, PASS, Check, Status
 from .design_spec import check_design_spec
 from .kinematic import check_c1, check_identity
 from .lag import check_thruster_lag
@@ -49,9 +49,13 @@ def heading_branch(sim: dict) -> float | None:
     return float(xc[0, 1])
 
 
-def current_phi_dot_mismatch(spec, sim: dict, law: KinematicLaw, path) -> float:
+def current_phi_dot_mismatch(spec, sim: dict, law: KinematicLaw, path,
+                             recorded: bool = False) -> float:
     """Largest ``|dr_d/dx . (R(psi_c)^T V_c, 0)|`` on the run: the part of the true
-    ``phi_dot`` the controller misses because it does not know the current [rad/s^2]."""
+    ``phi_dot`` the controller misses because it does not know the current [rad/s^2].
+    ``recorded``: the path errors, ``psi_c`` and ``kappa`` are taken from ``sim``
+    (``errors``, ``path_heading``, ``kappa``: signals recomputed or trusted, the same
+    :func:`pfctl.guidance.path_errors` at the same states) instead of evaluated again."""
     from .. import ad
     from ..guidance import path_errors
 
@@ -59,8 +63,13 @@ def current_phi_dot_mismatch(spec, sim: dict, law: KinematicLaw, path) -> float:
     if c.speed == 0:
         return 0.0
     Vc = c.speed * np.array([np.cos(c.direction), np.sin(c.direction)])
-    s1, y1, psi_f, psi_c, kappa = path_errors(sim["eta"], sim["s"], path,
-                                              heading_branch(sim))
+    if recorded:
+        err = np.asarray(sim["errors"], float)
+        s1, y1, psi_f = err[:, 0], err[:, 1], err[:, 2]
+        psi_c, kappa = np.asarray(sim["path_heading"], float), np.asarray(sim["kappa"])
+    else:
+        s1, y1, psi_f, psi_c, kappa = path_errors(sim["eta"], sim["s"], path,
+                                                  heading_branch(sim))
     cs, sn = np.cos(psi_c), np.sin(psi_c)
     ds1 = cs * Vc[0] + sn * Vc[1]
     dy1 = -sn * Vc[0] + cs * Vc[1]
@@ -97,7 +106,8 @@ def _replay(loop, sim, spec, rtol: float, atol: float) -> dict | None:
 
 
 def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
-               run_only: bool = False) -> list[Check]:
+               run_only: bool = False, trusted: bool = False,
+               envelope: bool = True) -> list[Check]:
     """Every check the files support. ``A_of_theta`` overrides the vessel model's A.
 
     ``sim``: the run's signals (a ``sim.h5``'s datasets or a trajectory's ``data``); only
@@ -105,6 +115,19 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
     signal is recomputed and compared ("recorded signals"). ``run_only``: only the checks
     of the run, without the run-independent ones that ``verify_run(spec, design)`` gives
     (a sweep computes those once per design).
+
+    ``trusted``: ``sim`` is a trajectory this process has just simulated and recorded
+    (:func:`pfctl.simulate.simulate_many`: the states from the integrator, every derived
+    signal evaluated from them by :func:`pfctl.trajectory.record` on the reference loop,
+    the function the recomputation calls): its signals are used as they are, not
+    recomputed ("recorded signals" then says so), and the start's closest path point is
+    the run's ``s[0]`` (set by the same closest-point search). Everything that checks the
+    integration stays independent of the engine: "closed-loop solution" evaluates the
+    reference loop's derivative at the states, and every certificate check reads the
+    signals of the reference loop. A file is never trusted.
+
+    ``envelope=False``: without the envelope check (a sweep that runs it later, once the
+    design's envelope level is known: :func:`check_envelope` is the last check).
     """
     from ..simulate import build_loop
 
@@ -131,7 +154,8 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
     attrs = dict(sim_attrs or {})
     rtol, atol = _tolerances(spec, attrs)
     replay = _replay(loop, sim, spec, rtol, atol)
-    rec, chk = recompute_signals(loop, sim, replay)
+    rec, chk = (_trusted_signals(loop, sim) if trusted and replay is None
+                else recompute_signals(loop, sim, replay))
     checks.append(chk)
     if rec is None:
         return checks
@@ -165,7 +189,8 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
 
         checks.extend(check_current(spec, design, sim, attrs))
     else:
-        attrs["current_phi_dot_max"] = current_phi_dot_mismatch(spec, sim, law, model.path)
+        attrs["current_phi_dot_max"] = current_phi_dot_mismatch(spec, sim, law, model.path,
+                                                                recorded=True)
         checks.append(check_trajectory(sim, attrs, design, spec, A_of_theta, grid,
                                        B_of_theta))
     if attrs["thrust_lag"] and ves.thrusters is not None:
@@ -174,19 +199,38 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
                   if spec.simulation.sample_time == 0
                   else check_derivative_sampled(sim, v.derivative_rtol, spec.simulation))
     checks.append(performance(sim, attrs, spec, model.path, ves.length))
-    if v.envelope:  # with the run: start_inside and the run inside belong to it
-        checks.append(check_envelope(spec, design, sim))
+    if v.envelope and envelope:  # with the run: start_inside and the run inside belong to it
+        checks.append(check_envelope(spec, design, sim, s_start=float(sim["s"][0])
+                                     if trusted and len(sim["s"]) else None))
     return checks
 
 
-def check_envelope(spec, design, sim=None) -> Check:
+def _trusted_signals(loop, sim: dict) -> tuple[dict | None, Check]:
+    """The signals of an in-memory run as they are (``verify_run(trusted=True)``), and the
+    "recorded signals" check that says so; a state the loop lacks fails as in
+    :func:`.recompute.recompute_signals`."""
+    name = "recorded signals"
+    X, why = state_rows(loop, sim)
+    t = np.asarray(sim["t"], float)
+    if X is None:
+        return None, Check(name, FAIL, None, "file", why, {})
+    if len(t) == 0:
+        return None, Check(name, FAIL, None, "t", "no samples", {})
+    if len(t) > 1 and not np.all(np.diff(t) > 0):
+        return None, Check(name, FAIL, None, "t", "sample times do not increase", {})
+    return dict(sim, t=t), Check(name, PASS, None, "-", "in memory: recorded from the "
+                                 "integrated states by the reference loop in this process "
+                                 "(not recomputed)", {"trusted": True})
+
+
+def check_envelope(spec, design, sim=None, s_start: float | None = None) -> Check:
     """The certified envelope (docs/theory.md sec. 6.10), rechecked on samples, and the run
     inside it; ``detail`` is the ``envelope`` block of verify.json. :func:`verify_run`
     adds it when there is a run (a sweep's design-only checks then hold no start);
     ``pfctl verify`` on a design alone adds it without the run."""
     from .. import envelope
 
-    block, status, summary = envelope.verify_block(design, spec, sim)
+    block, status, summary = envelope.verify_block(design, spec, sim, s_start=s_start)
     bound = block.get("thrust_bound") or [1.0]
     where = ("start inside" if block["start_inside"] else "start outside") + (
         f", inside from t={block['run']['enters_envelope_at']:.1f} s" if "run" in block
