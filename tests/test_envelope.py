@@ -12,6 +12,8 @@ from pfctl import paths
 from pfctl import vessel as V
 from pfctl.allocation import Allocator
 from pfctl.control import Controller
+from pfctl.envelope import level as EL
+from pfctl.envelope import search as ES
 from pfctl.guidance import KinematicLaw
 from pfctl.simulate import simulate
 from pfctl.spec import InitialState
@@ -67,6 +69,36 @@ def test_force_split_reproduces_the_controllers_command(circle):
     Hp = (1 - lam)[:, None, None] * H[:, 0] + lam[:, None, None] * H[:, 1]
     f = f0 + np.einsum("ntj,nj->nt", Hp, z) + z[:, :1] * cz
     assert np.allclose(f, f_ref, rtol=1e-9, atol=1e-6 * np.abs(f_ref).max())
+
+
+def test_one_dual_pass_and_the_expanded_z_bound_match_the_direct_forms(circle):
+    """``kinematic_terms`` (four tangents in one dual pass) against four passes of the
+    law's own ``phi_and_rate``, and ``bound_terms`` (the quadratic form expanded, no ``H``)
+    against ``z_bound`` of the ``H`` stack, at random states on both sides of ``y1 = 0``."""
+    c, law = circle, circle["law"]
+    m = E._model(c["design"], c["ves"], law, c["al"])
+    rng = np.random.default_rng(8)
+    n = 400
+    s1, y1, e = rng.uniform(-30, 30, n), rng.uniform(-60, 60, n), rng.uniform(-0.5, 0.5, n)
+    kappa = 1 / 300
+    psi_f, phi, g0, g, L = E.kinematic_terms(law, s1, y1, e, kappa)
+    zero = 0.0 * s1
+
+    def rate(nu):
+        return law.phi_and_rate(s1, y1, psi_f, kappa + zero, zero, nu)[1][..., 2]
+
+    assert np.array_equal(phi[:, 2], law.yaw_rate(s1, y1, psi_f, kappa)[0])
+    assert np.array_equal(g0, rate(phi))
+    for j in range(3):
+        assert np.array_equal(g[:, j], rate(phi + np.eye(3)[j]) - g0)
+    a_ref, b_ref = EL.z_bound(m, *EL.assemble(m, phi, g0, g, L))
+    a, b = EL.bound_terms(m, phi, g0, g, L)
+    assert np.array_equal(a, a_ref)
+    assert np.allclose(b, b_ref, rtol=1e-12, atol=0)
+    # a mutation must be seen: one column of the gradient dropped
+    g2 = g.copy()
+    g2[:, 1] = 0.0
+    assert not np.allclose(EL.bound_terms(m, phi, g0, g2, L)[1], b_ref, rtol=1e-6)
 
 
 def test_recheck_passes_and_bound_dominates_samples(circle):
@@ -305,3 +337,68 @@ def test_cell_bound_against_dense_sampling(circle):
     assert r["violations"] == 0 and r["used"] <= 1.0
     assert r["used"] > 0.0  # without the margin the bound fails on the sample
     assert r["points"] > 1e5
+
+
+@pytest.mark.parametrize("slope", [0.2, 0.5, 1.5])
+def test_coarse_level_matches_a_bisection_on_a_power_law(slope):
+    """``_coarse_level`` (Newton steps down from ``hi``, then the bracket) against the
+    closed-form crossing of ``bound(c) = (c / c0)^slope`` and against ``_bisect`` on the
+    same predicate: certified, within ``rtol`` of the crossing, in fewer evaluations."""
+    c0, limit = 37.0, 1 - E.SAT_RTOL
+    calls = []
+
+    def bound(c):
+        calls.append(c)
+        return (c / c0) ** slope
+
+    root = c0 * limit ** (1 / slope)
+    got = ES.coarse_level(bound, 5000.0, limit, rtol=1e-2)
+    n_new = len(calls)
+    assert bound(got) < limit and got >= root * (1 - 1e-2)
+    calls.clear()
+    ref = ES.bisect(lambda c: bound(c) < limit, 5000.0, rtol=1e-2)
+    assert abs(got - ref) <= 1e-2 * root and n_new < len(calls)
+    assert ES.coarse_level(bound, 10.0, limit) == 10.0  # hi certified: hi itself
+
+
+def test_per_thruster_newton_finds_the_crossing_of_the_maximum_of_two_power_laws():
+    """``_predicted_level_rows`` against the closed form: two thrusters with bounds
+    ``(c / c_i)^s_i`` whose maximum has a kink below the crossing (the first thruster binds
+    below it, the second at it); the level is certified, within ``btol`` of the limit (or
+    ``rtol`` of the crossing), and found in no more evaluations than the Newton step on the
+    maximum (``_predicted_level``) takes."""
+    limit, c1, s1, c2, s2 = 1 - E.SAT_RTOL, 120.0, 0.3, 80.0, 1.1
+    calls = []
+
+    def rows(c):
+        calls.append(c)
+        return np.array([(c / c1) ** s1, (c / c2) ** s2])
+
+    root = min(c1 * limit ** (1 / s1), c2 * limit ** (1 / s2))
+    assert (40.0 / c1) ** s1 > (40.0 / c2) ** s2  # the kink: thruster 1 binds at 40
+    got = ES.predicted_level_rows(rows, 100.0, np.array([0.5, 0.5]), 1e4, limit)
+    n_rows = len(calls)
+    assert rows(got).max() < limit
+    assert rows(got).max() >= limit * (1 - 1e-3) or got >= root * (1 - 5e-3)
+    calls.clear()
+    ES.predicted_level(lambda c: float(rows(c).max()), 100.0, 0.5, 1e4, limit)
+    assert n_rows <= len(calls)
+    assert ES.predicted_level_rows(rows, 5.0, np.array([0.5, 0.5]), 10.0, limit) == 10.0
+
+
+@pytest.mark.slow
+def test_quick_proof_of_design_implies_the_standard_proof_of_verify(circle):
+    """``quick_proof`` (half the start grid, one more bisection) proves the level
+    ``pfctl design`` stores; the standard proof that verify runs at the stored level holds
+    wherever the quick one does (nested cells, inclusion-monotone enclosures), here at the
+    level and just above; at twice the level both refute it."""
+    c = circle
+    m = E._model(c["design"], c["ves"], c["law"], c["al"])
+    curv, lvl = c["env"].curvatures, c["env"].level
+    for k in (1.0, 1.002):
+        q = EL.quick_proof(m, k * lvl, curv, 41)
+        if q[1]:
+            assert EL.rigorous_bound(m, k * lvl, curv, 41)[1]
+    assert EL.quick_proof(m, lvl, curv, 41)[1]
+    assert not EL.quick_proof(m, 2 * lvl, curv, 41)[1]
+    assert not EL.rigorous_bound(m, 2 * lvl, curv, 41)[1]

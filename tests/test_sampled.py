@@ -292,6 +292,25 @@ def test_hold_factory_matches_van_loan_on_stacks(circle):
             assert np.allclose(Gam[i], E[:3, 3:], rtol=1e-9, atol=1e-12 * np.abs(E[:3, 3:]).max())
 
 
+@pytest.mark.parametrize("T, delay", [(0.7, 0.0), (0.7, 0.3), (2.0, 2.5)])
+def test_second_input_of_the_local_loop_matches_van_loan(circle, T, delay):
+    """``loop_matrix``'s second input (the target speed, held without delay) takes its
+    ``Gamma`` over ``T`` from the same eigendecomposition as the first: the difference it
+    makes equals scipy's Van Loan ``expm`` (``hold_blocks``) times ``K0``, with and without
+    a fractional delay; the rest of the map is the one without it."""
+    _, design, ves, kin, kappas = circle
+    Ac, Bu, Cu, Bs, Cs = sampled.local_models(design, ves, kin, kappas)[0]
+    with_b0 = sampled.loop_matrix(Ac, Bu, Cu, T, delay, B0=Bs, K0=Cs)
+    without = sampled.loop_matrix(Ac, Bu, Cu, T, delay)
+    ref = sampled.hold_blocks(Ac, Bs, T)[1] @ Cs
+    n = Ac.shape[0]
+    diff = with_b0 - without
+    # the eigendecomposition (condition 6.6e4 here) agrees to cond * eps, as in sec. 10.5
+    assert np.allclose(diff[:n, :n], ref, rtol=1e-9, atol=1e-10 * np.abs(ref).max())
+    assert np.allclose(diff[:, n:], 0.0, atol=1e-10 * np.abs(with_b0).max())
+    assert np.allclose(diff[n:], 0.0, atol=0)
+
+
 def test_norm2_matches_svd():
     rng = np.random.default_rng(3)
     M = rng.normal(size=(50, 6, 4)) * 10.0 ** rng.uniform(-3, 3, (50, 1, 1))
@@ -587,3 +606,22 @@ def test_sampled_derivative_check_uses_whole_pieces_and_catches_a_wrong_rate(
     assert c.status == "pass" and c.detail["stencils"] > 50
     bad = dict(sim, V1dot=1.05 * sim["V1dot"])
     assert check_derivative_sampled(bad, 2e-2, s.simulation).status == "fail"
+
+
+@pytest.mark.parametrize("n", [3, 6, 9, 14])
+def test_numpy_lyapunov_solves_match_scipy(n):
+    """``design.lyap`` (Kronecker form in numpy, scipy above ``KRON_MAX``) against scipy's
+    Schur-based solvers, and the residual of each equation."""
+    from pfctl.design import lyap
+
+    rng = np.random.default_rng(n)
+    A = rng.normal(size=(n, n))
+    Ad = 0.9 * A / np.abs(np.linalg.eigvals(A)).max()        # Schur stable
+    Ac = A - (np.linalg.eigvals(A).real.max() + 0.3) * np.eye(n)  # Hurwitz
+    Q = rng.normal(size=(n, n))
+    Q = Q @ Q.T
+    Xd, Xc = lyap.discrete(Ad, Q), lyap.continuous(Ac, Q)
+    assert np.allclose(Xd, sla.solve_discrete_lyapunov(Ad, Q), rtol=1e-9, atol=1e-10)
+    assert np.allclose(Xc, sla.solve_continuous_lyapunov(Ac, Q), rtol=1e-9, atol=1e-10)
+    assert np.abs(Ad @ Xd @ Ad.T - Xd + Q).max() < 1e-9 * np.abs(Q).max() * np.abs(Xd).max()
+    assert np.abs(Ac @ Xc + Xc @ Ac.T - Q).max() < 1e-9 * np.abs(Q).max() * np.abs(Xc).max()

@@ -24,10 +24,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .. import ad
 from ..control import Controller
 from ..guidance import KinematicLaw
 from .extra import extra_force
 from .interval import certify
+from .search import bisect as _bisect
+from .search import coarse_level as _coarse_level
+from .search import coarse_slope, coarse_slopes, predicted_level_rows
 from .starts import start_box
 
 SAT_RTOL = 1e-6
@@ -173,19 +177,26 @@ def kinematic_terms(law: KinematicLaw, s1, y1, e, kappa):
     """``phi``, ``phi_dot`` at ``z = 0`` and its gradient in ``z``, and ``L``.
 
     ``r_d_dot`` is affine in ``nu`` (``x_dot = g1 s_dot + g2 nu``), so
-    ``phi_dot = e3 (g0 + g . z)`` exactly; ``g`` is taken by three unit tangents.
+    ``phi_dot = e3 (g0 + g . z)`` exactly; ``g`` is taken by three unit tangents. The four
+    tangents (``nu = phi``, ``phi + e_j``) go through one dual pass: the derivative parts
+    carry a leading axis of directions (every operation of :mod:`pfctl.ad` broadcasts the
+    value against it, elementwise as four passes of ``phi_and_rate`` would).
     Returns ``(psi_f, phi (n,3), g0 (n,), g (n,3), L (n,3))``.
     """
-    s1, y1, e = (np.asarray(a, float) for a in (s1, y1, e))
+    s1, y1, e = np.broadcast_arrays(*(np.asarray(a, float) for a in (s1, y1, e)))
     psi_f = e + law.delta(y1)
-    r_d = law.yaw_rate(s1, y1, psi_f, kappa)[0]
     zero = 0.0 * s1
+    kap = kappa + zero
+    r_d = law.yaw_rate(s1, y1, psi_f, kappa)[0]
     phi = np.stack([zero + law.u_d, zero + law.v_d, r_d], axis=-1)
-    def rate(nu):
-        return law.phi_and_rate(s1, y1, psi_f, kappa + zero, zero, nu)[1][..., 2]
-
-    g0 = rate(phi)
-    g = np.stack([rate(phi + np.eye(3)[j]) - g0 for j in range(3)], axis=-1)
+    sd = law.target_speed(s1, psi_f)
+    nus = np.stack([phi] + [phi + np.eye(3)[j] for j in range(3)])   # (4, n, 3)
+    ds1, dy1, dpsi = law.kinematics(s1, y1, psi_f, kap, sd, nus)     # each (4, n)
+    der = law.yaw_rate(ad.Dual(s1, ds1), ad.Dual(y1, dy1), ad.Dual(psi_f, dpsi),
+                       ad.Dual(kap, zero * sd))[0].der
+    der = np.broadcast_to(der, (4,) + s1.shape)
+    g0 = der[0]
+    g = np.stack([der[1 + j] - g0 for j in range(3)], axis=-1)
     return psi_f, phi, g0, g, law.coupling(s1, y1, psi_f)
 
 
@@ -230,6 +241,31 @@ def thrust_bound_at(m: _Model, s1, y1, e, kappa):
     return z_bound(m, *force_terms(m, s1, y1, e, kappa))
 
 
+def bound_terms(m: _Model, phi, g0, g, L):
+    """``(|f0| + extra_force, beta)`` of :func:`thrust_bound_at` from the kinematic pieces,
+    without forming ``H`` (n, 2, nt, 3): the row ``i`` of ``H_end`` is
+    ``C_end,i + Tm_i g`` (``Tm = (T^+ M)_{:, 2}``, ``C_end`` constant), so
+    ``|P^-1/2 h|^2 = C^T P^-1 C + 2 Tm_i (P^-1 C) . g + Tm_i^2 g^T P^-1 g`` (one
+    (n, 3) x (3, 2 nt) product instead of the stack and its quadratic form; the same
+    numbers to rounding, ``tests/test_envelope.py``)."""
+    c = m.ctrl
+    ves, law, mu, Pinv = c.vessel, c.kin, c.mu, c.Pinv
+    M = ves.B_u @ c.Binv
+    a = (np.outer(g0, M[:, 2]) - phi @ (M @ ves.A(law.u_d)).T - L @ (M @ Pinv).T / (2 * mu))
+    f0 = a @ m.T_pinv.T
+    Tm2 = (m.T_pinv @ M)[:, 2]                                      # (nt,)
+    base = m.T_pinv @ (-M @ Pinv @ c.Kz / (2 * mu))                  # (nt, 3)
+    C = np.stack([base + m.T_pinv @ ves.B_u @ (Wk @ c.P) for Wk in c.W_ends])  # (2, nt, 3)
+    PC = C @ Pinv
+    Q0 = np.sum(PC * C, axis=-1)                                     # (2, nt)
+    gPg = np.sum((g @ Pinv) * g, axis=-1)                            # (n,)
+    cross = (g @ PC.reshape(-1, 3).T).reshape(len(g), *Q0.shape)     # (n, 2, nt)
+    q = Q0 + 2.0 * Tm2 * cross + (Tm2 ** 2) * gPg[:, None, None]
+    lin = np.sqrt(np.maximum(q, 0.0)).max(axis=1)
+    cz = phi @ (m.T_pinv @ (-M @ m.A1)).T
+    return np.abs(f0) + extra_force(m), lin + np.abs(cz) * np.sqrt(Pinv[0, 0])
+
+
 def z_bound(m: _Model, f0, H, cz):
     """``(|f0| + extra_force, beta)`` of :func:`thrust_bound_at` from the split."""
     Pinv = m.ctrl.Pinv
@@ -264,8 +300,9 @@ def _grid_bound(m: _Model, c: float, kappa: float, n: int):
         ys = side * half
         S, Y, E = np.meshgrid(xs, ys, xs, indexing="ij")
         y_phys = r * Y + side * Y1_SIDE
-        A0, beta = thrust_bound_at(m, r * S.ravel(), y_phys.ravel(),
-                                   np.sqrt(law.gamma) * r * E.ravel(), kappa)
+        _, phi, g0, g, L = kinematic_terms(law, r * S.ravel(), y_phys.ravel(),
+                                           np.sqrt(law.gamma) * r * E.ravel(), kappa)
+        A0, beta = bound_terms(m, phi, g0, g, L)
         shape = S.shape + (len(m.f_max),)
         A0, beta = A0.reshape(shape) / m.f_max, beta.reshape(shape) / m.f_max
         Acell, bcell = _cell_bound(A0), _cell_bound(beta)
@@ -320,20 +357,9 @@ def _cell_bound(F):
 
 
 # ------------------------------------------------------------------ the level
-def _bisect(ok, hi, rtol=1e-3, lo=0.0):
-    """Largest ``c`` in ``[lo, hi]`` with ``ok(c)`` (``ok`` monotone), to ``rtol``."""
-    if ok(hi):
-        return hi
-    if lo <= 0:
-        lo = 0.5 * hi
-        while not ok(lo):
-            hi, lo = lo, 0.5 * lo
-            if lo < 1e-12:
-                return 0.0
-    while hi - lo > rtol * lo:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-    return lo
+def _coarse_slope(memo: dict, nn: int) -> float:
+    """:func:`pfctl.envelope.search.coarse_slope` at the saturation limit."""
+    return coarse_slope(memo, nn, 1 - SAT_RTOL)
 
 
 def closed_form_limits(m: _Model) -> dict:
@@ -358,52 +384,28 @@ def level_limits(m: _Model, curvatures, n: int = 41, memo: dict | None = None) -
     lim = closed_form_limits(m)
     hi = min(lim.values())
 
-    def bound(cc, nn=n):
+    def rows(cc, nn=n):  # per thruster, the largest over the curvatures
         key = (float(cc), nn)
         if key not in memo:
             memo[key] = [_grid_bound(m, cc, k, nn) for k in curvatures]
-        return max(b.max() for b, _ in memo[key])
+        return np.max([b for b, _ in memo[key]], axis=0)
 
-    # any level a grid certifies is certified: bracket on a coarse grid, refine on n
-    lo = _bisect(lambda cc: bound(cc, max(n // 2, 11)) < 1 - SAT_RTOL, hi, rtol=1e-2)
+    def bound(cc, nn=n):
+        return float(rows(cc, nn).max())
+
+    # any level a grid certifies is certified: bracket on a coarse grid, refine on n by
+    # log-log Newton steps with the coarse grid's slope (as the current law, 6.10.11)
+    coarse = max(n // 2, 11)
+    lo = _coarse_level(lambda cc: bound(cc, coarse), hi, 1 - SAT_RTOL)
     if lo >= hi:  # thrust is not what binds below hi: say how far it would go
         lim["thrust"] = _bisect(lambda cc: bound(cc) < 1 - SAT_RTOL, hi * 64, lo=hi)
+    elif lo > 0:
+        lim["thrust"] = predicted_level_rows(rows, min(hi, 2 * lo),
+                                             coarse_slopes(memo, coarse, 1 - SAT_RTOL), hi,
+                                             1 - SAT_RTOL)
     else:
-        lim["thrust"] = _largest_below(bound, lo, min(hi, 2 * lo), 1 - SAT_RTOL)
+        lim["thrust"] = 0.0
     return lim
-
-
-def _largest_below(bound, lo, hi, limit, rtol=5e-3, btol=1e-3):
-    """Largest ``c`` in ``[lo, hi]`` with ``bound(c) < limit``, ``bound`` increasing.
-
-    ``lo`` is known to be certified. Regula falsi (Illinois) on ``log bound`` against
-    ``log c`` (the bound grows about like a power of ``c``): a few grid evaluations
-    instead of the eight of a bisection to 0.5 %. Stops when the bracket is within
-    ``rtol`` or the certified end's bound is within ``btol`` of ``limit``.
-    """
-    def h(c):
-        return float(np.log(bound(c) / limit))
-
-    a, b = np.log(lo), np.log(hi)
-    ha, hb = h(lo), h(hi)
-    if hb < 0:
-        return hi
-    if not ha < 0:  # the fine grid is more pessimistic than the coarse one here
-        return _bisect(lambda cc: bound(cc) < limit, lo, rtol=rtol)
-    wa, wb, side = ha, hb, 0          # Illinois: halve the weight of a stuck end
-    while b - a > rtol and ha < -btol:
-        x = b - wb * (b - a) / (wb - wa)
-        x = min(max(x, a + 0.05 * (b - a)), b - 0.05 * (b - a))  # keep inside the bracket
-        hx = h(np.exp(x))
-        if hx < 0:
-            a, ha, wa = x, hx, hx
-            wb = wb / 2 if side == -1 else wb
-            side = -1
-        else:
-            b, hb, wb = x, hx, hx
-            wa = wa / 2 if side == 1 else wa
-            side = 1
-    return float(np.exp(a))
 
 
 def _box(c, law, P, mu):
@@ -440,6 +442,58 @@ def _box(c, law, P, mu):
                 velocity_error_max=[float(v) for v in h])
 
 
+QUICK_DEPTH = 4
+"""Bisections of :func:`quick_proof` on its start grid of half the steps (one more than
+:func:`rigorous_bound`'s three: the same finest cells)."""
+
+
+def quick_proof(m: _Model, c: float, curvatures, n: int) -> tuple[np.ndarray, bool]:
+    """:func:`rigorous_bound` for ``pfctl design``'s level: first from a start grid with
+    half the steps and one more bisection (the cells of both nest, and the finest are the
+    same), which proves paper_circle's level in 35 000 cell enclosures instead of 58 000;
+    if that does not prove it, :func:`rigorous_bound` decides. A proof on any grid is a
+    proof. Interval enclosures are inclusion-monotone, so every cell of the standard grid
+    lies in a proven cell of the quick one or is split into the same children (``tests/
+    test_envelope.py``: verify's proof at the stored level holds when this one does).
+    The bound returned is the quick grid's (looser for thrusters far from the limit);
+    verify reports its own."""
+    nq = (n - 1) // 2 + 1
+    if (n - 1) % 4 or nq < 11:  # the grids do not nest: the standard proof only
+        return rigorous_bound(m, c, curvatures, n)
+    rs = [certify(m, c, k, nq, 1 - SAT_RTOL, max_depth=QUICK_DEPTH) for k in curvatures]
+    if all(r["certified"] for r in rs):
+        return np.max([r["bound"] for r in rs], axis=0), True
+    return rigorous_bound(m, c, curvatures, n)
+
+
+def proven_limits(m: _Model, curvatures, n: int = 41, memo: dict | None = None,
+                  quick: bool = False):
+    """:func:`level_limits`, then the level proven (:func:`rigorous_bound`, or first
+    :func:`quick_proof` with ``quick``): if the estimate's level is refuted, the largest
+    proven one (bisection on :func:`rigorous_bound`). Returns ``(limits, (thrust_bound,
+    proven))`` at the binding level."""
+    lim = level_limits(m, curvatures, n, memo)
+    c = float(min(lim.values()))
+    proof = quick_proof if quick else rigorous_bound
+    rig = proof(m, c, curvatures, n) if c > 0 else (np.zeros(len(m.f_max)), True)
+    if not rig[1]:  # the estimate's level is refuted: the proven one
+        lim["thrust"] = _bisect(lambda cc: rigorous_bound(m, cc, curvatures, n)[1],
+                                lim["thrust"], rtol=5e-3)
+        c = float(min(lim.values()))
+        rig = rigorous_bound(m, c, curvatures, n) if c > 0 else (np.zeros(len(m.f_max)), True)
+    return lim, rig
+
+
+def design_limits(design, vessel, path, law: KinematicLaw, allocator=None,
+                  n: int = 41) -> dict:
+    """The level limits ``pfctl design`` stores (:func:`proven_limits`), without the
+    user-facing box and start check of :func:`compute` (design.h5 keeps the limits only;
+    verify rebuilds the envelope from them)."""
+    m = _model(design, vessel, law, allocator)
+    curv = tuple(float(k) for k in np.unique(np.asarray(path.k, float)))
+    return {k: float(v) for k, v in proven_limits(m, curv, n, quick=True)[0].items()}
+
+
 def compute(design, vessel, path, law: KinematicLaw, allocator=None, n: int = 41,
             limits: dict | None = None) -> Envelope:
     """The envelope of a design on a built vessel, path, kinematic law and allocator
@@ -454,18 +508,13 @@ def compute(design, vessel, path, law: KinematicLaw, allocator=None, n: int = 41
     curv = tuple(float(k) for k in np.unique(np.asarray(path.k, float)))
     memo: dict = {}
     if limits is None:
-        lim = level_limits(m, curv, n, memo)
+        lim, rig = proven_limits(m, curv, n, memo)
     else:
         lim = dict({k: float(v) for k, v in limits.items()}, **closed_form_limits(m))
+        c = float(min(lim.values()))
+        rig = rigorous_bound(m, c, curv, n) if c > 0 else (np.zeros(len(m.f_max)), True)
     binding = min(lim, key=lim.get)
     c = float(lim[binding])
-    rig = rigorous_bound(m, c, curv, n) if c > 0 else (np.zeros(len(m.f_max)), True)
-    if limits is None and not rig[1]:  # the estimate's level is refuted: the proven one
-        lim["thrust"] = _bisect(lambda cc: rigorous_bound(m, cc, curv, n)[1],
-                                lim["thrust"], rtol=5e-3)
-        binding = min(lim, key=lim.get)
-        c = float(lim[binding])
-        rig = rigorous_bound(m, c, curv, n) if c > 0 else (np.zeros(len(m.f_max)), True)
     bounds = memo.get((c, n)) or [_grid_bound(m, c, k, n) for k in curv]
     k = np.argmax([b for b, _ in bounds], axis=0)
     tb_est = np.array([bounds[kk][0][i] for i, kk in enumerate(k)])
