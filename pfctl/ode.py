@@ -7,9 +7,9 @@ the right-hand side of this 10-state loop. The method and the step control are t
 textbook ones (Dormand and Prince 1980; Hairer, Norsett and Wanner, *Solving ODEs I*,
 sec. II.4: error norm, step-size controller, initial step), checked against scipy's RK45
 in the tests. Output samples come from the method's own continuous extension of order 4
-(Dormand and Prince 1986; Hairer et al., sec. II.6; the coefficients of scipy's RK45),
-built from the step's seven stages, so a sample is as accurate as the step; events are
-located on it by bisection. (Until 2026-12 the samples came from the cubic Hermite
+(Shampine 1986, *Some practical Runge-Kutta formulas*, Math. Comp. 46; the coefficients of
+scipy's RK45), built from the step's seven stages, so a sample is as accurate as the
+step; events are located on it by bisection. (Until 2026-12 the samples came from the cubic Hermite
 interpolant of the step's ends, error O(h^4) with a large constant: on sweep_mc's 1 s
 steps it put sway-velocity samples 1e3 tolerances off the solution, and verify's Simpson
 check rightly failed 2 of 1e5 runs; docs/theory.md sec. 6.11.) Stiff problems (the
@@ -190,7 +190,7 @@ def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1
         fac = min(10.0, 0.9 * en ** -0.2) if en > 0 else 10.0
         t, y, f = t_new, y_new, f_new
         h *= fac
-    return OdeResult(np.array(out_t), np.array(out_y).reshape(len(out_t), -1),
+    return OdeResult(np.array(out_t), np.array(out_y, float).reshape(len(out_t), y.size),
                      [np.array(e) for e in t_events], nfev, nsteps, success, message)
 
 

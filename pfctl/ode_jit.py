@@ -19,7 +19,6 @@ from math import isfinite, sqrt
 
 import numpy as np
 
-from . import ode as _ode
 from .kernel_jit import (
     N_STATES,
     available,
@@ -35,8 +34,18 @@ RUNNING, DONE, EVENT, FAILED = 0, 1, 2, 3
 """Row status codes (those of :func:`pfctl.ode.dopri5_rows`)."""
 FAIL_STEPS, FAIL_UNDERFLOW, FAIL_NONFINITE = 1, 2, 3
 
-_P = _ode._P.copy()
-"""The continuous extension's coefficients (:data:`pfctl.ode._P`)."""
+_P = np.array([
+    [1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
+    [0.0, 0.0, 0.0, 0.0],
+    [0.0, 131558114200 / 32700410799, -68118460800 / 10900136933,
+     87487479700 / 32700410799],
+    [0.0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
+    [0.0, 127303824393 / 49829197408, -318862633887 / 49829197408,
+     701980252875 / 199316789632],
+    [0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
+    [0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423]])
+"""The continuous extension's coefficients, written here (numba's cache freezes a global
+and tracks only this file's source) as :mod:`pfctl.ode` has them (tested equal)."""
 
 
 @jit

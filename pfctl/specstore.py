@@ -9,9 +9,10 @@ round-trip exactly. :func:`loads` rebuilds the same frozen models with
 ``model_construct`` (no validation: the values were validated when stored) from a closed
 set of classes (:data:`MODELS`; never arbitrary code, unlike a pickle). The stored form is a
 cache of the validation of the text, so it is used only when it is intact and belongs to
-this text *and* to this version of the spec's code (:func:`fingerprint`, the sha256 of the
-modules that define and parse specs); otherwise :func:`loads` raises :class:`StaleSpec` and
-the caller validates the text as before, with its one-line errors for bad input.
+this text *and* to this version of pfctl's code (:func:`fingerprint`, the sha256 of every
+module of pfctl and the versions of the libraries that parse); otherwise :func:`loads`
+raises :class:`StaleSpec` and the caller validates the text as before, with its one-line
+errors for bad input.
 """
 
 from __future__ import annotations
@@ -28,8 +29,6 @@ MODELS: dict[str, type[BaseModel]] = {
     c.__name__: c for m in (spec, simspec) for c in vars(m).values()
     if isinstance(c, type) and issubclass(c, BaseModel) and c.__module__ == m.__name__}
 """Every spec model by class name (the only classes :func:`loads` builds)."""
-_SOURCES = ("spec.py", "simspec.py", "spectypes.py", "ranges.py", "build.py",
-            "specstore.py", "io/yamlspec.py")
 _FINGERPRINT: list[str] = []
 PREFIX = "pfctl-spec/1 "
 """Leads the stored text (an HDF5 attribute that is text, not a JSON object to decode)."""
@@ -40,22 +39,32 @@ class StaleSpec(ValueError):
 
 
 def fingerprint() -> str | None:
-    """sha256 of the source of the modules that define, parse and store specs, with the
-    pydantic version: a stored spec of other code is not used. None where the sources
-    cannot be read (then nothing is stored and nothing stored is used)."""
+    """sha256 of the source of every module of pfctl (validation reaches into the vessel,
+    path and guidance code through :func:`pfctl.build.check_model`, so no hand-kept list
+    of modules is safe), with the pydantic and numpy versions: a stored spec of other code
+    is not used. (Not PyYAML's version: :mod:`pfctl.io.yamlspec` fixes the YAML 1.2 rules
+    it resolves scalars by, and reading that version would cost importlib.metadata's
+    ~20 ms.) None where the sources cannot be read (then nothing is stored and nothing
+    stored is used)."""
     if not _FINGERPRINT:
-        import pydantic
-
-        h = hashlib.sha256(pydantic.VERSION.encode())
-        root = Path(__file__).resolve().parent
-        try:
-            for name in _SOURCES:
-                h.update((root / name).read_bytes())
-        except OSError:
-            _FINGERPRINT.append(None)
-        else:
-            _FINGERPRINT.append(h.hexdigest())
+        _FINGERPRINT.append(fingerprint_of(Path(__file__).resolve().parent))
     return _FINGERPRINT[0]
+
+
+def fingerprint_of(root: Path) -> str | None:
+    """:func:`fingerprint` of the package whose sources are under ``root`` (uncached)."""
+    import numpy
+    import pydantic
+
+    h = hashlib.sha256(pydantic.VERSION.encode())
+    h.update(numpy.__version__.encode())
+    try:
+        for f in sorted(root.rglob("*.py")):
+            h.update(f.relative_to(root).as_posix().encode())
+            h.update(f.read_bytes())
+    except OSError:
+        return None
+    return h.hexdigest()
 
 
 def _enc(v):

@@ -124,17 +124,31 @@ def design_summary(d, target) -> dict:
     }
 
 
-def load_run_design(run_dir: Path):
-    """Read ``design.h5`` and its embedded spec; check they belong together."""
+def load_run_design(run_dir: Path, validate: bool = False):
+    """Read ``design.h5`` and its embedded spec; check they belong together.
+
+    The spec is the stored validated form (:mod:`pfctl.specstore`, a cache of the text's
+    validation) with the model checks that depend on the rest of pfctl's code run again
+    (:func:`pfctl.build.check_model`: thrust capacity, start, path), or, where the stored
+    form is absent, stale or unreadable, or ``validate`` is set (``pfctl verify``, which
+    takes nothing on trust), the embedded text validated as ``pfctl design`` did."""
     from . import specstore
-    from .build import build
+    from .build import build, check_model
 
     path = run_dir / "design.h5"
     d, text, stored = hdf5.read_design_spec(path)
-    try:  # the spec design validated, stored with its text (pfctl.specstore)
-        spec = specstore.loads(stored, text)
-    except specstore.StaleSpec:  # absent, or of other code: validate the text
-        spec = parse_spec_text(text, source=f"{path} (embedded spec)")
+    source = f"{path} (embedded spec)"
+    spec = None
+    if not validate:
+        try:  # the spec design validated, stored with its text (pfctl.specstore)
+            spec = specstore.loads(stored, text)
+            check_model(spec, source)
+        except InputError:  # the stored spec fails today's model checks: as the text would
+            raise
+        except Exception:  # noqa: BLE001 (StaleSpec, or a form the checks cannot read)
+            spec = None
+    if spec is None:  # absent, of other code, or verify: validate the text
+        spec = parse_spec_text(text, source=source)
     ves = build(spec).vessel
     expected = ves.vertices(spec.design.parameter.min, spec.design.parameter.max)
     if (d.vertices.shape != expected.shape or not np.allclose(d.vertices, expected)
@@ -269,7 +283,7 @@ def run_verify(target=None, junit=None) -> tuple[list, dict]:
         run = resolve_run(None) if target is None else Path(target)
     if not run.is_dir():
         raise InputError(f"{run}: not a run directory or config file")
-    spec, d, text = load_run_design(run)
+    spec, d, text = load_run_design(run, validate=True)
     sim, sim_attrs = _load_run_sim(run, text, required=False)
     checks = verify_run(spec, d, sim, sim_attrs)
     if sim is None and spec.verify.envelope:  # a design alone: the envelope without a run

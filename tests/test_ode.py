@@ -129,3 +129,44 @@ def test_single_runs_are_dopri5_bitwise(config_design):
         assert run.stats.nfev == ref.nfev
         np.testing.assert_array_equal(run.t, ref.t)
         np.testing.assert_array_equal(run.X, ref.y)
+
+
+def test_compiled_engine_has_the_same_tableau():
+    # numba caches the compiled loop with its globals frozen: the compiled engine writes
+    # the tableau out itself, and it must be this one
+    from pfctl import ode, ode_jit
+
+    for name in ("_P", "_B", "_E"):
+        np.testing.assert_array_equal(getattr(ode_jit, name), np.asarray(getattr(ode, name)),
+                                      err_msg=name)
+
+
+def test_rows_engine_samples_are_dopri5s():
+    """dopri5_rows against dopri5, every sample (not only the step ends): rows of
+    different stiffness (so they reject and accept at different steps and the stages of a
+    row sit at a different index of the active set each step), one ending on an event."""
+    from pfctl.ode import dopri5_rows
+
+    rng = np.random.default_rng(7)
+    n, N = 3, 12
+    A = [rng.normal(size=(n, n)) - (1.0 + 4.0 * i) * np.eye(n) for i in range(N)]
+    Y0 = rng.normal(size=(N, n))
+    t = np.linspace(0.0, 5.0, 101)
+
+    def f_row(i):
+        return lambda tt, y: A[i] @ y + np.sin(3.0 * y)
+
+    def rhs(rows, Y):
+        return np.stack([A[i] @ y + np.sin(3.0 * y) for i, y in zip(rows, Y)])
+
+    def events(rows, Y):
+        return np.where(np.asarray(rows)[:, None] == 0, 0.2 - np.abs(Y[:, :1] - Y0[0, 0]),
+                        np.ones((len(rows), 1)))
+
+    rows, _ = dopri5_rows(rhs, events, Y0, t, rtol=1e-7, atol=1e-9)
+    assert rows[0].status == "event"
+    for i, r in enumerate(rows):
+        ev = [lambda tt, y: 0.2 - abs(y[0] - Y0[0, 0])] if i == 0 else []
+        a = dopri5(f_row(i), (0, 5), Y0[i], t, rtol=1e-7, atol=1e-9, events=ev)
+        assert len(a.t) == len(r.t) and a.nsteps == r.nsteps, i
+        np.testing.assert_allclose(r.y, a.y, rtol=0, atol=1e-10, err_msg=str(i))

@@ -84,3 +84,50 @@ def test_run_directory_reads_the_stored_spec_or_validates(tmp_path, monkeypatch)
     spec3, d3, _ = workflows.load_run_design(run)
     assert spec3 == spec and calls == [1, 1]
     np.testing.assert_array_equal(d3.P, d.P)
+
+
+def test_fingerprint_covers_every_module(tmp_path):
+    """Validation reaches into vessel.py (thrust capacity) and the path and guidance code
+    (pfctl.build.check_model): a change to any module of pfctl makes a stored spec
+    stale, not only a change to the spec modules."""
+    import shutil
+
+    root = Path(specstore.__file__).resolve().parent
+    copy = tmp_path / "pfctl"
+    shutil.copytree(root, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    before = specstore.fingerprint_of(copy)
+    assert before == specstore.fingerprint()
+    (copy / "vessel.py").write_text((copy / "vessel.py").read_text() + "\n# edited\n")
+    assert specstore.fingerprint_of(copy) != before
+
+
+def _reseal_stored(run, edit):
+    """Edit the stored validated form of a run's design.h5 and make it self-consistent
+    (its own sha256 and the file's seal): a crafted file, not a damaged one."""
+    from pfctl.io.hdf5 import sha256_text
+
+    with h5py.File(run / "design.h5", "r+") as f:
+        g = f["design"]
+        new = edit(g.attrs["spec_validated"])
+        g.attrs["spec_validated"] = new
+        g.attrs["spec_validated_sha256"] = sha256_text(new)
+    hdf5.seal_file(run / "design.h5")
+
+
+@pytest.mark.slow
+def test_verify_validates_the_text_not_the_stored_form(tmp_path):
+    """A stored form that disagrees with its text yet is self-consistent is used by
+    simulate (a cache, as trusted as the file's other datasets), never by verify, which
+    validates the embedded text: the run simulated from the crafted start then fails
+    verify. A stored form of the wrong type falls back to the text (no traceback)."""
+    from pfctl import workflows
+
+    run = _design(tmp_path)
+    _reseal_stored(run, lambda s: s.replace('"x":-650.0', '"x":-450.0', 1))
+    assert workflows.load_run_design(run)[0].simulation.initial.x == -450.0
+    assert workflows.load_run_design(run, validate=True)[0].simulation.initial.x == -650.0
+    workflows.run_simulation(run, plot=False)
+    checks, report = workflows.run_verify(run)
+    assert report["overall"] == "fail"
+    _reseal_stored(run, lambda s: s.replace('"x":-450.0', '"x":"oops"', 1))
+    assert workflows.load_run_design(run)[0].simulation.initial.x == -650.0

@@ -48,7 +48,8 @@ def test_shipped_runs_pass(config, tmp_path):
                                         if c.status != "pass"]
     assert [c.name for c in checks][4:7] == ["design vs spec", "sampled-data certificate",
                                              "recorded signals"]
-    assert len(checks) == 12 and checks[-1].name == "envelope"  # issue 14's check last
+    assert len(checks) == 13 and checks[-1].name == "envelope"  # issue 14's check last
+    assert checks[7].name == "run start"
     assert (tmp_path / config / "verify.json").exists()
 
 

@@ -65,7 +65,7 @@ def test_y1_rate_is_the_derivative_of_the_recorded_y1(config_run):
     fd = np.gradient(y1, t, edge_order=2)
     inner = slice(10, -10)
     scale = np.abs(rate[inner]).max()
-    assert np.abs(rate[inner] - fd[inner]).max() < 2e-3 * scale
+    assert np.abs(rate[inner] - fd[inner]).max() < 5e-4 * scale
 
 
 def _scenario_run(tmp_path, config_design, k):
@@ -94,3 +94,33 @@ def test_the_sweep_scenarios_that_failed_now_solve_the_loop(tmp_path, config_des
         assert c.status == "pass", (k, c.summary)
         # the defect is that of the integration now, far inside the limit of 1e3
         assert c.detail["max_defect_smooth"] < 100, (k, c.summary)
+
+
+def test_noise_level_crossings_open_no_window(config_run):
+    """straight_line settles to |y1| ~ 1e-8 m and its y1 changes sign at noise level
+    between 463 and 584 s: those are not kinks (the jump of nu_dot at a crossing goes
+    with y1_dot^2), so a 1 m edit of one position there still fails the solution check
+    (with a window per noise crossing it passed)."""
+    from pfctl import workflows
+    from pfctl.io.hdf5 import read_sim
+    from pfctl.simulate import build_loop
+    from pfctl.trajectory import record
+    from pfctl.verify.recompute import state_rows
+    from pfctl.verify.run import verify_run
+
+    run = config_run("straight_line")
+    spec, d, _ = workflows.load_run_design(run)
+    traj = read_sim(run / "sim.h5")
+    sol = {c.name: c for c in verify_run(spec, d, traj.data, traj.attrs)}
+    assert sol["closed-loop solution"].status == "pass"
+    assert sol["closed-loop solution"].detail["kink_intervals"] <= 3
+    loop = build_loop(spec, d)
+    X0, _ = state_rows(loop, traj.data)
+    loop = loop.started(X0[0])
+    t = traj.data["t"]
+    for t_edit in (465.0, 520.0, 580.0):
+        X = X0.copy()
+        X[int(np.searchsorted(t, t_edit)), 0] += 1.0
+        rec = record(loop, [(t, X)])[0]
+        c = {c.name: c for c in verify_run(spec, d, rec, traj.attrs)}["closed-loop solution"]
+        assert c.status == "fail", (t_edit, c.summary)

@@ -137,6 +137,32 @@ def recompute_signals(loop, sim: dict, replay: dict | None = None
     return dict(rec, t=t), Check(name, PASS if ok else FAIL, margin, where, summary, detail)
 
 
+def check_start(spec, sim: dict) -> Check:
+    """The run starts where its spec says: ``eta(0), nu(0)`` of the file equal
+    ``simulation.initial`` (the integrator's first sample is the initial state itself, so
+    to round-off of the degree-to-radian conversion). A trajectory that solves the loop
+    from another start (a file of another spec, or one simulated from a crafted stored
+    spec) is not this spec's run."""
+    name = "run start"
+    i0 = spec.simulation.initial
+    want = np.array([i0.x, i0.y, i0.psi, i0.u, i0.v, i0.r], float)
+    eta, nu = np.asarray(sim["eta"], float), np.asarray(sim["nu"], float)
+    if eta.ndim != 2 or nu.ndim != 2 or not len(eta) or not len(nu):
+        return Check(name, FAIL, None, "file", "no first sample of eta, nu", {})
+    got = np.concatenate([eta[0], nu[0]])
+    diff = np.abs(got - want)
+    tol = 1e-12 * np.maximum(1.0, np.abs(want))
+    j = int(np.argmax(diff / tol))
+    ok = bool(np.all(diff <= tol))
+    names = ("x", "y", "psi", "u", "v", "r")
+    summary = ("eta(0), nu(0) are simulation.initial" if ok else
+               f"the run starts at {names[j]} = {got[j]:.6g}, the spec at {want[j]:.6g}: "
+               "not this spec's run")
+    return Check(name, PASS if ok else FAIL, float(1.0 - diff[j] / tol[j]) if ok else None,
+                 "t=0" if ok else f"{names[j]}(0)", summary,
+                 {"max_difference": float(diff.max())})
+
+
 def y1_crossings(t, y1, y1_dot) -> np.ndarray:
     """True for the sample intervals (n - 1) on which ``y1`` may pass through zero although
     both ends have the same sign: the cubic Hermite interpolant of the samples and their
@@ -182,11 +208,12 @@ def y1_rate(rec: dict, F: np.ndarray, ix_s: int) -> np.ndarray:
 
 
 def kinks(rec: dict, curvature_jumps: np.ndarray, path=None, f_max=None,
-          lagged: bool = False, y1_dot=None) -> np.ndarray:
+          lagged: bool = False, y1_dot=None, y1_floor: float = 0.0) -> np.ndarray:
     """True for the sample intervals (n - 1) over which the right-hand side is not smooth:
     ``y1`` changes sign (``delta`` has ``|y1|`` in it; with ``y1_dot`` [m/s] at the
     samples, also a double crossing between two samples of one sign,
-    :func:`y1_crossings`), a thruster reaches or leaves its
+    :func:`y1_crossings`; not where ``|y1|`` and ``h |y1_dot|`` stay at or below
+    ``y1_floor`` [m] on the interval), a thruster reaches or leaves its
     limit (any thruster: the box-constrained allocation changes its active set while the
     run stays saturated; ``f_max`` [N], else the ``saturated`` flag only) or, when the
     thrusters lag (``lagged``), its commanded thrust changes sign (the commanded shaft
@@ -194,9 +221,22 @@ def kinks(rec: dict, curvature_jumps: np.ndarray, path=None, f_max=None,
     curvature jumps, or the target is stopped at an end of an open path."""
     y1 = np.asarray(rec["errors"])[:, 1]
     sat = np.asarray(rec["saturated"], bool)
-    out = (np.sign(y1[1:]) != np.sign(y1[:-1])) | (sat[1:] != sat[:-1])
+    cross = np.sign(y1[1:]) != np.sign(y1[:-1])
     if y1_dot is not None:
-        out |= y1_crossings(rec["t"], y1, y1_dot)
+        cross |= y1_crossings(rec["t"], y1, y1_dot)
+    if y1_floor > 0:
+        # a crossing of y1 at noise level is no kink worth a window: the jump of nu_dot
+        # there is proportional to y1_dot^2 (delta'' jumps, delta_ddot = delta'' y1_dot^2
+        # + delta' y1_ddot), negligible where y1 and its motion over the interval are
+        # below y1_floor [m]; each flagged interval would open a window of the solution
+        # check (a 1 m edit passes in it)
+        size = np.maximum(np.abs(y1[1:]), np.abs(y1[:-1]))
+        if y1_dot is not None:
+            yd = np.abs(np.asarray(y1_dot, float))
+            size = np.maximum(size, np.diff(np.asarray(rec["t"], float))
+                              * np.maximum(yd[1:], yd[:-1]))
+        cross &= ~(size <= y1_floor)
+    out = cross | (sat[1:] != sat[:-1])
     f_cmd = rec.get("thrust_cmd")
     if f_max is not None and f_cmd is not None and np.size(f_cmd):
         f_cmd = np.asarray(f_cmd, float)

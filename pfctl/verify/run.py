@@ -29,8 +29,10 @@ from .lyapunov import (
 )
 from .performance import performance
 from .recompute import (
+    SOLUTION_FACTOR,
     check_replay,
     check_solution,
+    check_start,
     kinks,
     recompute_signals,
     replay_sampled,
@@ -159,6 +161,7 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
     checks.append(chk)
     if rec is None:
         return checks
+    checks.append(check_start(spec, rec))
     sim = rec  # from here on, only recomputed numbers
     sim["kappa"] = model.path.curvature(sim["s"])
     X, _ = state_rows(loop, sim)
@@ -172,7 +175,8 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
         with np.errstate(all="ignore"):
             F = loop.rhs(X)
         kink = kinks(sim, _curvature_jumps(sim), model.path, f_max,
-                     loop.n_thrust_states > 0, y1_dot=y1_rate(sim, F, IX_S))
+                     loop.n_thrust_states > 0, y1_dot=y1_rate(sim, F, IX_S),
+                     y1_floor=SOLUTION_FACTOR * atol)
         checks.append(check_solution(loop, sim["t"], X, rtol, atol, kink, window, F=F))
     d = mismatch_vectors(spec, sim, design.p_range)
     attrs["d_vectors"] = d
