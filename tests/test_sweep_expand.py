@@ -193,3 +193,38 @@ def test_values_task_refuses_a_spec_that_is_not_the_expansions(tmp_path):
     vals = dict(sc.values, **{"simulation.plant.D_scale[1]": 1.15})
     out = tasks.values_task(recipe(st), [vals], [sc.hash], design=None)
     assert out[0]["status"] == "error" and "not the expansion's" in out[0]["reason"]
+
+
+def test_design_key_has_every_field_the_design_reads(circle_spec_dict, make_spec):
+    """pfctl design reads simulation.{controller, law, sample_time, delay, allocation} and
+    verify.{envelope, envelope_grid} (the lag and sampled-data certificates, the envelope's
+    level search): scenarios that differ there get their own design; scenarios that differ
+    only in the start, the plant or the integration share one."""
+    import copy
+
+    from pfctl.sweep.expand import design_hash
+
+    base = make_spec(circle_spec_dict)
+    h0 = design_hash(base, "code")
+
+    def edited(section, key, value, **more):
+        d = copy.deepcopy(circle_spec_dict)
+        d.setdefault(section, {})[key] = value
+        d[section].update(more)
+        return design_hash(make_spec(d), "code")
+
+    assert edited("simulation", "sample_time", 0.1, delay=0.05) != edited(
+        "simulation", "sample_time", 0.1)
+    for section, key, value in (("simulation", "sample_time", 0.1),
+                                ("simulation", "law", "feedforward_current"),
+                                ("simulation", "allocation", False),
+                                ("verify", "envelope", False),
+                                ("verify", "envelope_grid", 21)):
+        assert edited(section, key, value) != h0, (section, key)
+    for section, key, value in (("simulation", "t_final", 300.0),
+                                ("simulation", "rtol", 1e-8),
+                                ("simulation", "output_rate", 4.0)):
+        assert edited(section, key, value) == h0, (section, key)
+    d = copy.deepcopy(circle_spec_dict)
+    d["simulation"]["initial"]["x"] = -640.0
+    assert design_hash(make_spec(d), "code") == h0

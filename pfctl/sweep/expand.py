@@ -29,7 +29,14 @@ from .keys import FieldKey, assign, current, parse_key
 from .study import STUDY_TAGS, GridRange, MonteCarlo, StudySpec
 
 DESIGN_SECTIONS = ("vessel", "path", "guidance", "design")
-"""The part of a spec a design depends on (the design cache key)."""
+"""The sections of a spec a design depends on (the design cache key, with
+:data:`DESIGN_FIELDS`)."""
+DESIGN_FIELDS = {"simulation": ("controller", "law", "sample_time", "delay", "allocation"),
+                 "verify": ("envelope", "envelope_grid")}
+"""The fields of other sections that ``pfctl design`` reads too: the lag and sampled-data
+certificates are of the law and period simulated (``design.synthesis.lag_attrs``,
+``sampled_attrs``), the envelope's level search of the law, allocator and grid verify uses
+(``envelope.check.design_attrs``). Two scenarios that differ there need two designs."""
 
 MAX_SCENARIOS = 200_000
 """Most scenarios a study may have (the table and the store stream, so memory is bounded;
@@ -87,10 +94,12 @@ def canonical_json(obj) -> str:
 
 
 def design_hash(spec: Spec, code: str) -> str:
-    """Hash of the design-relevant part of a spec (vessel, path, guidance, design) and of
-    the code fingerprint ``code``."""
+    """Hash of the design-relevant part of a spec (vessel, path, guidance, design and
+    :data:`DESIGN_FIELDS`) and of the code fingerprint ``code``."""
     d = spec.model_dump(mode="json")
     key = {k: d[k] for k in DESIGN_SECTIONS}
+    key.update({f"{sec}.{f}": d[sec][f] for sec, fields in DESIGN_FIELDS.items()
+                for f in fields})
     return hashlib.sha256(canonical_json({"design": key, "code": code})
                           .encode()).hexdigest()[:16]
 
