@@ -32,8 +32,10 @@ set:
     assert scs[2].spec.simulation.initial.psi == pytest.approx(np.pi / 4)
     # everything else is the base spec
     assert scs[0].spec.guidance == st.base.guidance and scs[0].spec.path == st.base.path
-    # one design for all: only simulation fields vary
-    assert len({s.design for s in scs}) == 1
+    # one design per controller (the lag and sampled-data certificates are of the law
+    # simulated); the plant and the start do not change the design
+    assert len({s.design for s in scs}) == 2
+    assert len({s.design for s in scs if s.values["simulation.controller"] == "kaminer"}) == 1
     assert len({s.hash for s in scs}) == len(scs)
 
 
