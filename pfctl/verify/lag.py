@@ -24,7 +24,7 @@ def check_thruster_lag(spec, design, ves, law, path, sim: dict, sim_attrs: dict)
     Lyapunov matrix at the vertices (the design's ``lag_X`` or the solver-free centre
     matrix, rechecked here) and the whole loop with the lag, linearized at the path, has a
     negative spectral abscissa at every curvature of the path (recomputed here, as is
-    ``T_loc``; ``T_vel`` is the design's LMI bisection, ``lag_T_max_velocity``).
+    ``T_loc``; ``T_vel`` is the design's root finding on the LMI margin, ``lag_T_max_velocity``).
 
     What this certifies is local: exponential stability of the lagged loop near the path
     (as for sampled data, sec. 10.4). Away from the path ``V1`` is not a Lyapunov function
