@@ -319,15 +319,21 @@ def run_study(study_path, out=None, workers: int | None = None,
             fut.cancel()
         executor.shutdown(wait=True, cancel_futures=True)
         raise
-    executor.shutdown()
+    # the workers exit (~0.5 s: their interpreters' teardown) while the table and the
+    # figures are written
+    closer = threading.Thread(target=executor.shutdown, name="pfctl-sweep-shutdown")
+    closer.start()
 
     def rows():
         return (table_row(store.get(h)) for h in order)
 
-    warm.join()
-    files = write_table(out, study, rows)
-    plot_rows = _plot_rows(study, rows())
-    files += write_plots(out, study, plot_rows)
+    try:
+        warm.join()
+        files = write_table(out, study, rows)
+        plot_rows = _plot_rows(study, rows())
+        files += write_plots(out, study, plot_rows)
+    finally:
+        closer.join()
     compared = None
     if study.spec.compare is not None:
         compared = compare_summary(plot_rows, study.spec.compare)

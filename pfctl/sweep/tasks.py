@@ -41,9 +41,14 @@ def warm_up() -> None:
     from .. import ode_jit, simulate, verify  # noqa: F401
     from ..design import synthesis  # noqa: F401
     from ..verify import residual_jit
+    from ..verify.lyapunov import residual_level
 
     ode_jit.warm()  # numba's on-disk cache: ~0.5 s once per worker
     residual_jit.warm()
+    # the search as verify calls it: on the cached read-only rays, another signature of
+    # the compiled search than residual_jit.warm's (a second cache load, or on a fresh
+    # cache a ~1.7 s compile, in the first chunk otherwise)
+    residual_level(1.0, 1.0, 0.1, 0.1, 0.1, 0.5, 0.5)
 
 
 def design_task(spec: Spec):
