@@ -136,3 +136,40 @@ def test_rows_with_the_envelope_check_deferred_equal_the_rows_in_place():
     assert all(i is not None for i in inputs)
     done = [tasks.finish_envelope(s, whole, r, i) for s, r, i in zip(specs, rows, inputs)]
     assert done == in_place
+
+
+@pytest.mark.slow
+def test_the_level_search_ships_the_envelope_verify_would_build(tmp_path):
+    """level_task's envelope is the one verify builds in a worker from the stored design
+    (read back from the store, as the workers get it): a worker adopts it (its key is
+    that design's), rows with it equal rows without it, and an envelope shipped for
+    another design is refused (verify then builds its own)."""
+    from dataclasses import replace
+
+    from pfctl.envelope import check as ec
+    from pfctl.sweep.store import ResultStore
+
+    st = sweep.load_study(ROOT / "configs" / "sweep_mc.yaml")
+    scs = sweep.expand(st)[:2]
+    specs = []
+    for sc in scs:
+        data = sc.spec.model_dump()
+        data["simulation"]["t_final"] = 120.0
+        specs.append(type(sc.spec).model_validate(data))
+    synth, _ = tasks.synth_task(specs[0])
+    extra, failure, shipped = tasks.level_task(synth, specs[0])
+    assert failure is None and shipped is not None
+    store = ResultStore(tmp_path, st.code)
+    stored = store.put_design(scs[0].design, specs[0],
+                              replace(synth, attrs={**synth.attrs, **extra}), None)
+    ec._MEMO.clear()
+    built = ec.envelope_of(stored, tasks._coarse(specs[0]))
+    assert built.to_dict() == shipped[1].to_dict()
+    rows = tasks.chunk_task(specs, stored)
+    ec._MEMO.clear()
+    assert tasks.adopt_envelope(stored, specs[0], shipped)
+    assert ec.envelope_of(stored, tasks._coarse(specs[0])) is shipped[1]
+    assert tasks.chunk_task(specs, stored) == rows
+    other = replace(stored, P=stored.P * 1.01)
+    assert not tasks.adopt_envelope(other, specs[0], shipped)
+    assert not tasks.adopt_envelope(synth, specs[0], shipped)  # no stored level

@@ -219,6 +219,28 @@ def envelope_of(design, spec, built_model=None, n: int | None = None,
     return _MEMO[key]
 
 
+def envelope_key(design, spec) -> str:
+    """The key :func:`envelope_of` (stored limits, grid ``verify.envelope_grid``)
+    remembers the envelope of ``design`` and ``spec`` by: what it depends on."""
+    n = spec.verify.envelope_grid
+    return _memo_key(design, spec, n) + repr(sorted((stored_limits(design, n) or {}).items()))
+
+
+def remember(design, spec, key: str, env) -> bool:
+    """Adopt ``env``, which :func:`envelope_of` gave for ``key`` (:func:`envelope_key`) in
+    another process, as this process's envelope of ``design`` and ``spec`` if ``key`` is
+    theirs (a sweep's level search computes it once for every worker). True when this
+    process now holds an envelope for them (one already held is kept)."""
+    if key != envelope_key(design, spec):
+        return False
+    if key not in _MEMO:
+        if len(_MEMO) > 64:
+            _MEMO.clear()
+            _GRID_MEMO.clear()
+        _MEMO[key] = env
+    return True
+
+
 def current_grid(n: int) -> int:
     """Nodes per ``xi`` axis for the current law (five cell axes instead of three): half
     of ``verify.envelope_grid``'s steps (41 -> 21)."""

@@ -22,7 +22,7 @@ from .store import ResultStore, code_fingerprint
 from .study import METRICS, StudySpec
 from .summary import compare_summary
 from .table import table_row, write_summary, write_table
-from .tasks import envelope_rows_task, envelope_task, failure_metrics, synth_task, values_task
+from .tasks import envelope_rows_task, failure_metrics, level_task, synth_task, values_task
 
 KEEP_IN_MEMORY = 10_000
 """Studies up to this many scenarios are expanded once and kept; bigger ones are expanded
@@ -104,7 +104,7 @@ class _Run:
     """The state of one run: designs known, chunks waiting for a design, tasks in flight.
 
     A design is solved in two tasks, the synthesis (:func:`~.tasks.synth_task`), then the
-    envelope's level search (:func:`~.tasks.envelope_task`). While the level is searched
+    envelope's level search (:func:`~.tasks.level_task`). While the level is searched
     on one worker, the other workers already run chunks on the synthesis alone with the
     envelope check deferred (it is verify's last check, and the only one that needs the
     level); their rows are completed by :func:`~.tasks.envelope_rows_task` once the
@@ -125,6 +125,11 @@ class _Run:
         self.solved = self.cached = 0
         self.deferred: dict[str, list] = {}
         """Design hash -> chunks run with the envelope check deferred, waiting for it."""
+        self.synths: dict[str, object] = {}
+        """Design hash -> its synthesis alone (for chunks run with the envelope deferred)."""
+        self.shipped: dict[str, object] = {}
+        """Design hash -> its envelope from the level search (:func:`~.tasks.level_task`),
+        sent with its chunks."""
 
     @property
     def held(self) -> int:
@@ -180,11 +185,12 @@ class _Run:
     def _chunk_args(self, ch: Chunk) -> tuple:
         return (self.recipe, [s.values for s in ch.scenarios], [s.hash for s in ch.scenarios])
 
-    def _start_deferred(self, dh: str, synth) -> None:
-        """Chunks of ``dh`` on the synthesis alone, one per worker but the one that
-        searches the envelope level."""
+    def _start_deferred(self, dh: str, synth, count: int | None = None) -> None:
+        """Chunks of ``dh`` on the synthesis alone, ``count`` of them (default: one per
+        worker but the one that searches the envelope level)."""
+        self.synths[dh] = synth
         todo = self.waiting.get(dh, [])
-        for _ in range(max(1, self.ex.capacity // 2 - 1)):
+        for _ in range(max(1, self.ex.capacity // 2 - 1) if count is None else count):
             if not todo:
                 return
             ch = todo.pop(0)
@@ -197,13 +203,14 @@ class _Run:
             self.finish(ch, [failure_metrics(*self.failures[dh]) for _ in ch.scenarios])
             return
         fut = self.ex.submit(envelope_rows_task, *self._chunk_args(ch), self.designs[dh],
-                             rows, inputs)
+                             rows, inputs, self.shipped.get(dh))
         self.inflight[fut] = ("chunk", dh, ch)
 
     def submit_ready(self) -> None:
         while self.ready and len(self.inflight) < self.ex.capacity:
             ch = self.ready.popleft()
-            fut = self.ex.submit(values_task, *self._chunk_args(ch), self.designs[ch.design])
+            fut = self.ex.submit(values_task, *self._chunk_args(ch), self.designs[ch.design],
+                                 False, self.shipped.get(ch.design))
             self.inflight[fut] = ("chunk", ch.design, ch)
 
     def collect(self) -> None:
@@ -218,12 +225,14 @@ class _Run:
                     self.design_known(dh, self.store.put_design(dh, what, d, failure),
                                       failure)
                     continue
-                fut = self.ex.submit(envelope_task, d, what)
+                fut = self.ex.submit(level_task, d, what)
                 self.inflight[fut] = ("attrs", dh, (what, d))
                 self._start_deferred(dh, self.store.roundtrip_design(dh, what, d))
             elif kind == "attrs":
-                (spec, d), (extra, failure) = what, res
+                (spec, d), (extra, failure, shipped) = what, res
                 self.solved += 1
+                if shipped is not None:
+                    self.shipped[dh] = shipped
                 full = None if failure else (replace(d, attrs={**d.attrs, **extra})
                                              if extra else d)
                 self.design_known(dh, self.store.put_design(dh, spec, full, failure),
@@ -233,8 +242,9 @@ class _Run:
             elif kind == "deferred":
                 if dh in self.designs:
                     self._complete(dh, what, *res)
-                else:
+                else:  # the level is still searched: this worker takes the next chunk
                     self.deferred.setdefault(dh, []).append((what, *res))
+                    self._start_deferred(dh, self.synths[dh], 1)
             else:
                 self.finish(what, res)
 

@@ -96,6 +96,37 @@ def envelope_task(design, spec: Spec):
         return None, ("error", f"design: {type(exc).__name__}: {exc}")
 
 
+def level_task(design, spec: Spec):
+    """:func:`envelope_task` and the envelope verify then builds from the limits, once for
+    every worker: ``(attrs, failure, shipped)``, ``shipped`` ``(key, Envelope)`` for
+    :func:`adopt_envelope` (None: no envelope check, or its envelope failed here: each
+    worker then builds it, as without this).
+
+    A worker builds that envelope (the bound at the stored level on the full grid, ~1.1 s
+    on sweep_mc) once per process; shipped with the chunks it is built once per study."""
+    from dataclasses import replace
+
+    from ..envelope.check import envelope_key, envelope_of
+
+    extra, failure = envelope_task(design, spec)
+    if failure is not None or not extra:
+        return extra, failure, None
+    whole, coarse = replace(design, attrs={**design.attrs, **extra}), _coarse(spec)
+    try:
+        return extra, None, (envelope_key(whole, coarse), envelope_of(whole, coarse))
+    except Exception:  # noqa: BLE001 - the workers' verify reports it, as without this
+        return extra, None, None
+
+
+def adopt_envelope(design, spec: Spec, shipped) -> bool:
+    """Make ``shipped`` (:func:`level_task`) this process's envelope of ``design`` and
+    ``spec`` when it was computed for them (the same key :func:`pfctl.envelope.envelope_of`
+    remembers it by: the same inputs, the same envelope); else verify computes it."""
+    from ..envelope.check import remember
+
+    return shipped is not None and remember(design, _coarse(spec), *shipped)
+
+
 def _coarse(spec: Spec) -> Spec:
     """The spec with the cheapest verify grid: the trajectory checks only need the grid
     for ``min lambda(Q)`` and ``max |P F|`` over the parameter box, and ``F`` is affine
@@ -295,23 +326,33 @@ def _specs(recipe: Recipe, values: list[dict], hashes: list[str]):
 
 
 def envelope_rows_task(recipe: Recipe, values: list[dict], hashes: list[str], design,
-                       rows: list[dict], inputs: list) -> list[dict]:
+                       rows: list[dict], inputs: list, shipped=None) -> list[dict]:
     """The rows of a chunk run with ``defer_envelope``, completed with the envelope check
-    (:func:`finish_envelope`) once ``design`` carries its envelope level."""
+    (:func:`finish_envelope`) once ``design`` carries its envelope level (``shipped``: as
+    :func:`values_task`'s)."""
     specs, _ = _specs(recipe, values, hashes)
+    _adopt_first(design, specs, shipped)
     return [r if sp is None else finish_envelope(sp, design, r, run)
             for sp, r, run in zip(specs, rows, inputs)]
 
 
+def _adopt_first(design, specs: list, shipped) -> None:
+    sp = next((s for s in specs if s is not None), None)
+    if shipped is not None and sp is not None and design is not None:
+        adopt_envelope(design, sp, shipped)
+
+
 def values_task(recipe: Recipe, values: list[dict], hashes: list[str], design,
-                defer_envelope: bool = False):
+                defer_envelope: bool = False, shipped=None):
     """:func:`chunk_task` of scenarios given by their varied values: what the runner sends
     (a recipe and ~0.1 kB per scenario instead of ~1.5 kB of pickled spec, which a Dask
     scheduler holds for every task in flight). The worker builds each spec
     (:meth:`pfctl.sweep.expand.Recipe.spec`) and checks that it hashes to the scenario's
     hash (the expansion's spec); a mismatch is an error row, never another scenario's
-    result. ``defer_envelope``: as :func:`chunk_task`'s, ``(rows, inputs)``."""
+    result. ``defer_envelope``: as :func:`chunk_task`'s, ``(rows, inputs)``. ``shipped``:
+    the design's envelope from :func:`level_task`, adopted (:func:`adopt_envelope`)."""
     specs, out = _specs(recipe, values, hashes)
+    _adopt_first(design, specs, shipped)
     inputs: list = [None] * len(values)
     where = [i for i, sp in enumerate(specs) if sp is not None]
     res = chunk_task([specs[i] for i in where], design, defer_envelope) if where else (
