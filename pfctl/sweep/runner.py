@@ -22,7 +22,14 @@ from .store import ResultStore, code_fingerprint
 from .study import METRICS, StudySpec
 from .summary import compare_summary
 from .table import table_row, write_summary, write_table
-from .tasks import envelope_rows_task, failure_metrics, level_task, synth_task, values_task
+from .tasks import (
+    build_envelope_task,
+    envelope_rows_task,
+    envelope_task,
+    failure_metrics,
+    synth_task,
+    values_task,
+)
 
 KEEP_IN_MEMORY = 10_000
 """Studies up to this many scenarios are expanded once and kept; bigger ones are expanded
@@ -127,6 +134,8 @@ class _Run:
         """Design hash -> chunks run with the envelope check deferred, waiting for it."""
         self.synths: dict[str, object] = {}
         """Design hash -> its synthesis alone (for chunks run with the envelope deferred)."""
+        self.pending: dict[str, tuple] = {}
+        """Design hash -> (spec, design with its level) whose envelope is to be built."""
         self.shipped: dict[str, object] = {}
         """Design hash -> its envelope from the level search (:func:`~.tasks.level_task`),
         sent with its chunks."""
@@ -206,6 +215,24 @@ class _Run:
                              rows, inputs, self.shipped.get(dh))
         self.inflight[fut] = ("chunk", dh, ch)
 
+    def _deferred_running(self, dh: str) -> bool:
+        return any(k == "deferred" and h == dh for k, h, _ in self.inflight.values())
+
+    def _build_envelope(self, dh: str) -> None:
+        """The envelope of ``dh`` at its searched level, built once for every worker
+        (:func:`~.tasks.build_envelope_task`); its chunks run deferred meanwhile."""
+        spec, full = self.pending.pop(dh)
+        fut = self.ex.submit(build_envelope_task, full, spec)
+        self.inflight[fut] = ("envelope", dh, (spec, full))
+
+    def _whole(self, dh: str, spec, full, failure) -> None:
+        """The design ``dh`` is whole (or failed): stored, its chunks run, its deferred
+        chunks completed."""
+        self.solved += 1
+        self.design_known(dh, self.store.put_design(dh, spec, full, failure), failure)
+        for ch, rows, inputs in self.deferred.pop(dh, []):
+            self._complete(dh, ch, rows, inputs)
+
     def submit_ready(self) -> None:
         while self.ready and len(self.inflight) < self.ex.capacity:
             ch = self.ready.popleft()
@@ -225,25 +252,37 @@ class _Run:
                     self.design_known(dh, self.store.put_design(dh, what, d, failure),
                                       failure)
                     continue
-                fut = self.ex.submit(level_task, d, what)
+                fut = self.ex.submit(envelope_task, d, what)
                 self.inflight[fut] = ("attrs", dh, (what, d))
                 self._start_deferred(dh, self.store.roundtrip_design(dh, what, d))
             elif kind == "attrs":
-                (spec, d), (extra, failure, shipped) = what, res
-                self.solved += 1
-                if shipped is not None:
-                    self.shipped[dh] = shipped
+                (spec, d), (extra, failure) = what, res
                 full = None if failure else (replace(d, attrs={**d.attrs, **extra})
                                              if extra else d)
-                self.design_known(dh, self.store.put_design(dh, spec, full, failure),
-                                  failure)
-                for ch, rows, inputs in self.deferred.pop(dh, []):
-                    self._complete(dh, ch, rows, inputs)
+                if full is None or not extra:
+                    self._whole(dh, spec, full, failure)
+                    continue
+                self.pending[dh] = (spec, full)
+                if self._deferred_running(dh) and self.waiting.get(dh):
+                    # this worker takes a chunk; the one whose deferred chunk returns
+                    # next builds the envelope (the level search's worker has waited
+                    # for the synthesis: the work is shared more evenly)
+                    self._start_deferred(dh, self.synths[dh], 1)
+                else:
+                    self._build_envelope(dh)
+            elif kind == "envelope":
+                (spec, full), shipped = what, res
+                if shipped is not None:
+                    self.shipped[dh] = shipped
+                self._whole(dh, spec, full, None)
             elif kind == "deferred":
                 if dh in self.designs:
                     self._complete(dh, what, *res)
+                    continue
+                self.deferred.setdefault(dh, []).append((what, *res))
+                if dh in self.pending:  # this worker builds the envelope
+                    self._build_envelope(dh)
                 else:  # the level is still searched: this worker takes the next chunk
-                    self.deferred.setdefault(dh, []).append((what, *res))
                     self._start_deferred(dh, self.synths[dh], 1)
             else:
                 self.finish(what, res)

@@ -106,16 +106,24 @@ def level_task(design, spec: Spec):
     on sweep_mc) once per process; shipped with the chunks it is built once per study."""
     from dataclasses import replace
 
-    from ..envelope.check import envelope_key, envelope_of
-
     extra, failure = envelope_task(design, spec)
     if failure is not None or not extra:
         return extra, failure, None
-    whole, coarse = replace(design, attrs={**design.attrs, **extra}), _coarse(spec)
+    return extra, None, build_envelope_task(replace(design, attrs={**design.attrs, **extra}),
+                                            spec)
+
+
+def build_envelope_task(design, spec: Spec):
+    """The second half of :func:`level_task`: ``(key, Envelope)`` of a design that carries
+    its level limits, or None (its envelope failed here: each worker's verify then builds
+    it and reports why)."""
+    from ..envelope.check import envelope_key, envelope_of
+
+    coarse = _coarse(spec)
     try:
-        return extra, None, (envelope_key(whole, coarse), envelope_of(whole, coarse))
+        return envelope_key(design, coarse), envelope_of(design, coarse)
     except Exception:  # noqa: BLE001 - the workers' verify reports it, as without this
-        return extra, None, None
+        return None
 
 
 def adopt_envelope(design, spec: Spec, shipped) -> bool:
