@@ -111,11 +111,14 @@ class _Run:
     """The state of one run: designs known, chunks waiting for a design, tasks in flight.
 
     A design is solved in two tasks, the synthesis (:func:`~.tasks.synth_task`), then the
-    envelope's level search (:func:`~.tasks.level_task`). While the level is searched
-    on one worker, the other workers already run chunks on the synthesis alone with the
-    envelope check deferred (it is verify's last check, and the only one that needs the
-    level); their rows are completed by :func:`~.tasks.envelope_rows_task` once the
-    design is whole, and stored only then (a chunk is stored whole or not at all).
+    envelope's level search (:func:`~.tasks.envelope_task`), then the envelope at that
+    level (:func:`~.tasks.build_envelope_task`, built once and sent with the design's
+    chunks: each worker built it in its first chunk before), on the first worker whose
+    deferred chunk returns after the search. Until the design is whole the other workers
+    run chunks on the synthesis alone with the envelope check deferred (it is verify's
+    last check, and the only one that needs the level), one after another; their rows
+    are completed by :func:`~.tasks.envelope_rows_task` once the design is whole, and
+    stored only then (a chunk is stored whole or not at all).
     """
 
     def __init__(self, store: ResultStore, executor, on_progress, total: int, done: int,
@@ -137,8 +140,8 @@ class _Run:
         self.pending: dict[str, tuple] = {}
         """Design hash -> (spec, design with its level) whose envelope is to be built."""
         self.shipped: dict[str, object] = {}
-        """Design hash -> its envelope from the level search (:func:`~.tasks.level_task`),
-        sent with its chunks."""
+        """Design hash -> its envelope (:func:`~.tasks.build_envelope_task`), sent with
+        its chunks."""
 
     @property
     def held(self) -> int:
@@ -263,7 +266,8 @@ class _Run:
                     self._whole(dh, spec, full, failure)
                     continue
                 self.pending[dh] = (spec, full)
-                if self._deferred_running(dh) and self.waiting.get(dh):
+                if self.ex.capacity > 1 and self._deferred_running(dh) \
+                        and self.waiting.get(dh):
                     # this worker takes a chunk; the one whose deferred chunk returns
                     # next builds the envelope (the level search's worker has waited
                     # for the synthesis: the work is shared more evenly)
@@ -282,8 +286,8 @@ class _Run:
                 self.deferred.setdefault(dh, []).append((what, *res))
                 if dh in self.pending:  # this worker builds the envelope
                     self._build_envelope(dh)
-                else:  # the level is still searched: this worker takes the next chunk
-                    self._start_deferred(dh, self.synths[dh], 1)
+                elif self.ex.capacity > 1:  # the level is still searched: this worker
+                    self._start_deferred(dh, self.synths[dh], 1)  # takes the next chunk
             else:
                 self.finish(what, res)
 
