@@ -303,6 +303,13 @@ class Recipe:
 def recipe(study: Study) -> Recipe:
     """The :class:`Recipe` of a study's scenarios (SpecError for invalid keys or fixed
     values, as :func:`iter_scenarios`)."""
+    fixed, axes, mc = _fixed(study)
+    return Recipe(fixed, tuple(p for p, _ in axes), tuple(mc), study.code)
+
+
+def _fixed(study: Study):
+    """The base spec with the study's ``set`` values (validated), and the grid axes and
+    Monte Carlo keys: ``(fixed mapping, axes, mc)``."""
     src = str(study.source)
     base = study.base.model_dump()
     sets, axes, mc = _keys(study, base)
@@ -311,7 +318,7 @@ def recipe(study: Study) -> Recipe:
         assign(fixed, p, v)
     if sets:
         _validate(fixed, "set", src, {p.key: v for p, v in sets})
-    return Recipe(fixed, tuple(p for p, _ in axes), tuple(mc), study.code)
+    return fixed, axes, mc
 
 
 def iter_scenarios(study: Study) -> Iterator[Scenario]:
@@ -320,15 +327,8 @@ def iter_scenarios(study: Study) -> Iterator[Scenario]:
     values raise SpecError before the first scenario; an invalid grid point raises when
     reached; an invalid Monte Carlo sample is a scenario marked invalid; two scenarios
     with the same spec raise SpecError."""
-    st, src, code = study.spec, str(study.source), study.code
-    base = study.base.model_dump()
-    sets, axes, mc = _keys(study, base)
-    fixed = copy.deepcopy(base)
-    for p, v in sets:
-        assign(fixed, p, v)
-    if sets:
-        _validate(fixed, "set", src, {p.key: v for p, v in sets})
-    return _generate(study, fixed, axes, mc, st, src, code)
+    fixed, axes, mc = _fixed(study)
+    return _generate(study, fixed, axes, mc, study.spec, str(study.source), study.code)
 
 
 def _generate(study, fixed, axes, mc, st, src, code) -> Iterator[Scenario]:

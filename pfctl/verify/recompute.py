@@ -72,6 +72,22 @@ def state_rows(loop, sim: dict) -> tuple[np.ndarray | None, str]:
     return X, ""
 
 
+def checked_states(loop, sim: dict):
+    """``(t, X, None)`` for a run whose raw state is complete and whose sample times
+    increase, else ``(t, None, the failed "recorded signals" check)`` (:func:`state_rows`
+    says what is missing)."""
+    name = "recorded signals"
+    t = np.asarray(sim["t"], float)
+    X, why = state_rows(loop, sim)
+    if X is None:
+        return t, None, Check(name, FAIL, None, "file", why, {})
+    if len(t) == 0:
+        return t, None, Check(name, FAIL, None, "t", "no samples", {})
+    if len(t) > 1 and not np.all(np.diff(t) > 0):
+        return t, None, Check(name, FAIL, None, "t", "sample times do not increase", {})
+    return t, X, None
+
+
 def recompute_signals(loop, sim: dict, replay: dict | None = None
                       ) -> tuple[dict | None, Check]:
     """Every signal of the run re-derived from its raw state, and the check that the file
@@ -82,14 +98,9 @@ def recompute_signals(loop, sim: dict, replay: dict | None = None
     from ..trajectory import record
 
     name = "recorded signals"
-    t = np.asarray(sim["t"], float)
-    X, why = state_rows(loop, sim)
-    if X is None:
-        return None, Check(name, FAIL, None, "file", why, {})
-    if len(t) == 0:
-        return None, Check(name, FAIL, None, "t", "no samples", {})
-    if len(t) > 1 and not np.all(np.diff(t) > 0):
-        return None, Check(name, FAIL, None, "t", "sample times do not increase", {})
+    t, X, refused = checked_states(loop, sim)
+    if refused is not None:
+        return None, refused
     loop = loop.started(X[0])  # the heading branch k0 from the first state, not the file
     rec = record(loop, [(t, X)], held=None if replay is None else replay["held"])[0]
     if replay is not None:

@@ -12,7 +12,7 @@ import numpy as np
 from ..build import build
 from ..closedloop import IX_S
 from ..guidance import KinematicLaw
-from .checks import FAIL, PASS, Check, Status
+from .checks import PASS, Check, Status
 from .design_spec import check_design_spec
 from .kinematic import check_c1, check_identity
 from .lag import check_thruster_lag
@@ -33,6 +33,7 @@ from .recompute import (
     check_replay,
     check_solution,
     check_start,
+    checked_states,
     kinks,
     recompute_signals,
     replay_sampled,
@@ -214,14 +215,9 @@ def _trusted_signals(loop, sim: dict) -> tuple[dict | None, Check]:
     "recorded signals" check that says so; a state the loop lacks fails as in
     :func:`.recompute.recompute_signals`."""
     name = "recorded signals"
-    X, why = state_rows(loop, sim)
-    t = np.asarray(sim["t"], float)
-    if X is None:
-        return None, Check(name, FAIL, None, "file", why, {})
-    if len(t) == 0:
-        return None, Check(name, FAIL, None, "t", "no samples", {})
-    if len(t) > 1 and not np.all(np.diff(t) > 0):
-        return None, Check(name, FAIL, None, "t", "sample times do not increase", {})
+    t, _, refused = checked_states(loop, sim)
+    if refused is not None:
+        return None, refused
     return dict(sim, t=t), Check(name, PASS, None, "-", "in memory: recorded from the "
                                  "integrated states by the reference loop in this process "
                                  "(not recomputed)", {"trusted": True})
