@@ -9,6 +9,20 @@ from pfctl import sweep
 from pfctl.sweep import tasks
 
 
+def _short_mc(n: int, **verify):
+    """The study sweep_mc and its first ``n`` scenarios with their specs cut to 120 s
+    (``verify`` keys set as given): ``(study, scenarios, specs)``."""
+    st = sweep.load_study(ROOT / "configs" / "sweep_mc.yaml")
+    scs = sweep.expand(st)[:n]
+    specs = []
+    for sc in scs:
+        data = sc.spec.model_dump()
+        data["simulation"]["t_final"] = 120.0
+        data["verify"].update(verify)
+        specs.append(type(sc.spec).model_validate(data))
+    return st, scs, specs
+
+
 @pytest.mark.slow
 def test_row_checks_equal_a_full_verify_run():
     """The table's checks (design checks once per design, trajectory checks with the
@@ -17,13 +31,7 @@ def test_row_checks_equal_a_full_verify_run():
     from pfctl.simulate import simulate_many
     from pfctl.verify import overall, verify_run
 
-    st = sweep.load_study(ROOT / "configs" / "sweep_mc.yaml")
-    scs = sweep.expand(st)[:3]
-    specs = []
-    for sc in scs:
-        data = sc.spec.model_dump()
-        data["simulation"]["t_final"] = 120.0
-        specs.append(type(sc.spec).model_validate(data))
+    _, _, specs = _short_mc(3)
     d = synthesize(specs[0])
     dchecks = verify_run(specs[0], d)
     for s, tr in zip(specs, simulate_many(specs, d)):
@@ -78,13 +86,7 @@ def test_trusted_in_memory_verify_equals_the_recomputing_one():
     from pfctl.simulate import simulate_many
     from pfctl.verify import verify_run
 
-    st = sweep.load_study(ROOT / "configs" / "sweep_mc.yaml")
-    specs = []
-    for sc in sweep.expand(st)[:3]:
-        data = sc.spec.model_dump()
-        data["simulation"]["t_final"] = 120.0
-        data["verify"]["envelope"] = True
-        specs.append(type(sc.spec).model_validate(data))
+    _, _, specs = _short_mc(3, envelope=True)
     d = synthesize(specs[0])
     for s, tr in zip(specs, simulate_many(specs, d, compiled=True)):
         full = verify_run(s, d, tr.data, tr.attrs, run_only=True)
@@ -121,12 +123,7 @@ def test_rows_with_the_envelope_check_deferred_equal_the_rows_in_place():
     only in what that check decides."""
     from dataclasses import replace
 
-    st = sweep.load_study(ROOT / "configs" / "sweep_mc.yaml")
-    specs = []
-    for sc in sweep.expand(st)[:3]:
-        data = sc.spec.model_dump()
-        data["simulation"]["t_final"] = 120.0
-        specs.append(type(sc.spec).model_validate(data))
+    _, _, specs = _short_mc(3)
     synth, failure = tasks.synth_task(specs[0])
     extra, failure2 = tasks.envelope_task(synth, specs[0])
     assert failure is None and failure2 is None and "envelope_limits" in extra
@@ -149,13 +146,7 @@ def test_the_level_search_ships_the_envelope_verify_would_build(tmp_path):
     from pfctl.envelope import check as ec
     from pfctl.sweep.store import ResultStore
 
-    st = sweep.load_study(ROOT / "configs" / "sweep_mc.yaml")
-    scs = sweep.expand(st)[:2]
-    specs = []
-    for sc in scs:
-        data = sc.spec.model_dump()
-        data["simulation"]["t_final"] = 120.0
-        specs.append(type(sc.spec).model_validate(data))
+    st, scs, specs = _short_mc(2)
     synth, _ = tasks.synth_task(specs[0])
     extra, failure, shipped = tasks.level_task(synth, specs[0])
     assert failure is None and shipped is not None

@@ -386,6 +386,20 @@ def solve_c3_descriptor(P, G, M, S, R, b1, b2, b3, mu, margin=1e-6) -> KzDescrip
                               msg)
 
 
+def _vertex_lyapunov(prob, X, A_list, decay: float, upper, rhs) -> None:
+    """The constraints both common-Lyapunov problems share, added to ``prob``:
+    ``I <= X <= upper I`` and ``A_j^T X + X A_j + 2 decay X <= -rhs I`` at every vertex
+    (``upper``, ``rhs``: a number or a scalar picos variable)."""
+    import picos
+
+    eye = np.eye(X.shape[0])
+    prob.add_constraint(X >> eye)
+    prob.add_constraint(X << upper * eye)
+    for j, Aj in enumerate(A_list):
+        Ac = picos.Constant(f"A{j}", np.asarray(Aj, float))
+        prob.add_constraint(Ac.T * X + X * Ac + 2.0 * decay * X << -rhs * eye)
+
+
 def solve_common_lyapunov(A_list, decay: float, margin: float = 1e-9):
     """A common quadratic Lyapunov matrix of the matrices ``A_list`` (scaled, one square
     matrix per vertex): ``X >= I``, ``A_j^T X + X A_j + 2 decay X <= -margin I`` for every
@@ -398,12 +412,7 @@ def solve_common_lyapunov(A_list, decay: float, margin: float = 1e-9):
     prob = picos.Problem()
     X = picos.SymmetricVariable("X", n)
     t = picos.RealVariable("t")
-    eye = np.eye(n)
-    prob.add_constraint(X >> eye)
-    prob.add_constraint(X << t * eye)
-    for j, Aj in enumerate(A_list):
-        Ac = picos.Constant(f"A{j}", np.asarray(Aj, float))
-        prob.add_constraint(Ac.T * X + X * Ac + 2.0 * decay * X << -margin * eye)
+    _vertex_lyapunov(prob, X, A_list, decay, upper=t, rhs=margin)
     prob.set_objective("min", t)
     status, _, secs = _solve(prob)
     if X.value is None or status != SolveStatus.FEASIBLE:
@@ -428,12 +437,7 @@ def common_lyapunov_margin(A_list, decay: float, cond_max: float = 1e3):
     prob = picos.Problem()
     X = picos.SymmetricVariable("X", n)
     s = picos.RealVariable("s")
-    eye = np.eye(n)
-    prob.add_constraint(X >> eye)
-    prob.add_constraint(X << float(cond_max) * eye)
-    for j, Aj in enumerate(A_list):
-        Ac = picos.Constant(f"A{j}", np.asarray(Aj, float))
-        prob.add_constraint(Ac.T * X + X * Ac + 2.0 * decay * X << -s * eye)
+    _vertex_lyapunov(prob, X, A_list, decay, upper=float(cond_max), rhs=s)
     prob.set_objective("max", s)
     status, _, secs = _solve(prob)
     if s.value is None or X.value is None or status != SolveStatus.FEASIBLE:
