@@ -61,6 +61,13 @@ def jit(fn):
     return njit(cache=True, nogil=True)(fn) if njit is not None else fn
 
 
+def jit_inline(fn):
+    """:func:`jit`, and inlined into every compiled caller (LLVM ``alwaysinline``): a call
+    of a function with a dozen array arguments costs ~140 ns, about half the kernel's
+    arithmetic."""
+    return njit(cache=True, nogil=True, forceinline=True)(fn) if njit is not None else fn
+
+
 TWO_PI = 2.0 * pi
 _SINC_EPS = float(np.finfo(float).eps)
 N_STATES = 7
@@ -159,12 +166,29 @@ def pack(loop):
 
 
 @jit
+def _segment(path, n, s):
+    """The segment of arc length ``s``: ``np.searchsorted(s0, s, side="right") - 1``
+    clipped to ``[0, n - 1]`` (the same index, NaN last as numpy sorts it), by bisection
+    on the row ``path[0] = s0`` in place."""
+    if n <= 1:
+        return 0
+    lo, hi = 0, n
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if s < path[0, mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    i = lo - 1
+    return 0 if i < 0 else (n - 1 if i >= n else i)
+
+
+@jit
 def _errors(path, sc, k0, x, y, psi, s):
     """:func:`pfctl.kernel.make_path_errors` (started: ``k0`` given): ``(s1, y1, psi_f,
     kappa)``."""
     length, closed, theta = sc[_LEN], sc[_CLOSED] > 0.0, sc[_THETA]
-    s0 = path[0]
-    n = s0.size
+    n = path.shape[1]
     lift, sl = 0.0, 0.0
     if closed:
         nt = floor(s / length)
@@ -175,11 +199,8 @@ def _errors(path, sc, k0, x, y, psi, s):
         s = 0.0
     elif s > length:
         s = length
-    i = 0
-    if n > 1:
-        i = np.searchsorted(s0, s, side="right") - 1
-        i = 0 if i < 0 else (n - 1 if i >= n else i)
-    sig = s - s0[i]
+    i = _segment(path, n, s)
+    sig = s - path[0, i]
     h, kk = path[3, i], path[4, i]
     half = 0.5 * kk * sig
     ys = pi * (half / pi)
@@ -192,11 +213,8 @@ def _errors(path, sc, k0, x, y, psi, s):
     psi_c = h + kk * sig
     c, sn = cos(psi_c), sin(psi_c)
     if closed:
-        j = 0
-        if n > 1:
-            j = np.searchsorted(s0, sl, side="right") - 1
-            j = 0 if j < 0 else (n - 1 if j >= n else j)
-        psi_l = path[3, j] + path[4, j] * (sl - s0[j]) + lift
+        j = _segment(path, n, sl)
+        psi_l = path[3, j] + path[4, j] * (sl - path[0, j]) + lift
     else:
         psi_l = psi_c
     return (c * dx + sn * dy, -sn * dx + c * dy, ((psi - psi_l - TWO_PI * k0) + pi) - pi, kk)
@@ -258,47 +276,55 @@ def _guidance(sc, s1, y1, psi_f, kappa, u, v, r):
 
 @jit
 def _law(sc, L, s1, y1, u, v, r, r_d, r_dd, e, g, cpf, spf):
-    """:func:`pfctl.kernel.make_law`: ``tau_cmd`` (3 floats)."""
+    """:func:`pfctl.kernel.make_law`: ``tau_cmd`` (3 floats). ``L`` rows: the gains at the
+    two ends ``Ka, Kb``, ``PinvKz``, ``Pinv``, ``Binv``, ``B_u``, ``a0``, ``a1`` (3x3 each,
+    row-major); read by index, no temporary (the same expressions, so the same bits)."""
     u_d, v_d, gamma = sc[_UD], sc[_VD], sc[_GAM]
     p_min, p_max, two_mu = sc[_PMIN], sc[_PMAX], sc[_TWOMU]
-    Ka, Kb, pk, pi_, bi, bu, a0, a1 = L[0], L[1], L[2], L[3], L[4], L[5], L[6], L[7]
     z0, z1, z2 = u - u_d, v - v_d, r - r_d
     gy = y1 - e * g / gamma
     L0, L1, L2 = s1 * cpf + gy * spf, -s1 * spf + gy * cpf, e / gamma + 0.0 * s1
-    c0 = ((pk[0] * z0 + pk[1] * z1 + pk[2] * z2)
-          + (pi_[0] * L0 + pi_[1] * L1 + pi_[2] * L2)) / two_mu
-    c1 = ((pk[3] * z0 + pk[4] * z1 + pk[5] * z2)
-          + (pi_[3] * L0 + pi_[4] * L1 + pi_[5] * L2)) / two_mu
-    c2 = ((pk[6] * z0 + pk[7] * z1 + pk[8] * z2)
-          + (pi_[6] * L0 + pi_[7] * L1 + pi_[8] * L2)) / two_mu
+    c0 = ((L[2, 0] * z0 + L[2, 1] * z1 + L[2, 2] * z2)
+          + (L[3, 0] * L0 + L[3, 1] * L1 + L[3, 2] * L2)) / two_mu
+    c1 = ((L[2, 3] * z0 + L[2, 4] * z1 + L[2, 5] * z2)
+          + (L[3, 3] * L0 + L[3, 4] * L1 + L[3, 5] * L2)) / two_mu
+    c2 = ((L[2, 6] * z0 + L[2, 7] * z1 + L[2, 8] * z2)
+          + (L[3, 6] * L0 + L[3, 7] * L1 + L[3, 8] * L2)) / two_mu
     p = p_min if u < p_min else (p_max if u > p_max else u)
     lam = (p - p_min) / (p_max - p_min)
     ml = 1.0 - lam
-    K = np.empty(9)
-    for j in range(9):
-        K[j] = ml * Ka[j] + lam * Kb[j]
     if sc[_FF] > 0.0:
-        f0 = -((a0[0] + p * a1[0]) * u_d + (a0[1] + p * a1[1]) * v_d
-               + (a0[2] + p * a1[2]) * r_d) - c0
-        f1 = -((a0[3] + p * a1[3]) * u_d + (a0[4] + p * a1[4]) * v_d
-               + (a0[5] + p * a1[5]) * r_d) - c1
-        f2 = r_dd - ((a0[6] + p * a1[6]) * u_d + (a0[7] + p * a1[7]) * v_d
-                     + (a0[8] + p * a1[8]) * r_d) - c2
+        f0 = -((L[6, 0] + p * L[7, 0]) * u_d + (L[6, 1] + p * L[7, 1]) * v_d
+               + (L[6, 2] + p * L[7, 2]) * r_d) - c0
+        f1 = -((L[6, 3] + p * L[7, 3]) * u_d + (L[6, 4] + p * L[7, 4]) * v_d
+               + (L[6, 5] + p * L[7, 5]) * r_d) - c1
+        f2 = r_dd - ((L[6, 6] + p * L[7, 6]) * u_d + (L[6, 7] + p * L[7, 7]) * v_d
+                     + (L[6, 8] + p * L[7, 8]) * r_d) - c2
         w0, w1, w2 = z0, z1, z2
     else:
         f0, f1, f2 = -c0, -c1, r_dd - c2
         w0, w1, w2 = u, v, r
-    uc0 = K[0] * w0 + K[1] * w1 + K[2] * w2 + (bi[0] * f0 + bi[1] * f1 + bi[2] * f2)
-    uc1 = K[3] * w0 + K[4] * w1 + K[5] * w2 + (bi[3] * f0 + bi[4] * f1 + bi[5] * f2)
-    uc2 = K[6] * w0 + K[7] * w1 + K[8] * w2 + (bi[6] * f0 + bi[7] * f1 + bi[8] * f2)
-    return (bu[0] * uc0 + bu[1] * uc1 + bu[2] * uc2, bu[3] * uc0 + bu[4] * uc1 + bu[5] * uc2,
-            bu[6] * uc0 + bu[7] * uc1 + bu[8] * uc2)
+    uc0 = ((ml * L[0, 0] + lam * L[1, 0]) * w0 + (ml * L[0, 1] + lam * L[1, 1]) * w1
+           + (ml * L[0, 2] + lam * L[1, 2]) * w2
+           + (L[4, 0] * f0 + L[4, 1] * f1 + L[4, 2] * f2))
+    uc1 = ((ml * L[0, 3] + lam * L[1, 3]) * w0 + (ml * L[0, 4] + lam * L[1, 4]) * w1
+           + (ml * L[0, 5] + lam * L[1, 5]) * w2
+           + (L[4, 3] * f0 + L[4, 4] * f1 + L[4, 5] * f2))
+    uc2 = ((ml * L[0, 6] + lam * L[1, 6]) * w0 + (ml * L[0, 7] + lam * L[1, 7]) * w1
+           + (ml * L[0, 8] + lam * L[1, 8]) * w2
+           + (L[4, 6] * f0 + L[4, 7] * f1 + L[4, 8] * f2))
+    return (L[5, 0] * uc0 + L[5, 1] * uc1 + L[5, 2] * uc2,
+            L[5, 3] * uc0 + L[5, 4] * uc1 + L[5, 5] * uc2,
+            L[5, 6] * uc0 + L[5, 7] * uc1 + L[5, 8] * uc2)
 
 
 @jit
 def _actuate(sc, Tp, fmax, Tm, GH, ce, free, signT, tc0, tc1, tc2):
     """:func:`pfctl.kernel.make_actuators` without thrust states: ``tau`` (3 floats); a
-    binding limit is solved as :meth:`pfctl.allocation.Allocator.solve_box`."""
+    binding limit is solved as :meth:`pfctl.allocation.Allocator.solve_box`.
+
+    No temporary inside the box (each thrust is formed where it is summed, in the same
+    order as the thrust vector's product); a binding limit goes to :func:`_box`."""
     if sc[_ALLOC] == 0.0:
         if sc[_LIMIT] > 0.0:
             m0, m1, m2 = sc[_TM0], sc[_TM1], sc[_TM2]
@@ -307,37 +333,50 @@ def _actuate(sc, Tp, fmax, Tm, GH, ce, free, signT, tc0, tc1, tc2):
                     -m2 if tc2 < -m2 else (m2 if tc2 > m2 else tc2))
         return tc0, tc1, tc2
     n = fmax.size
-    f = np.empty(n)
-    inside = True
-    for i in range(n):
-        f[i] = Tp[i, 0] * tc0 + Tp[i, 1] * tc1 + Tp[i, 2] * tc2
-        if not -fmax[i] <= f[i] <= fmax[i]:
-            inside = False
-    if not inside:  # the exact box solution: least KKT violation over the patterns
-        w0, w1, w2 = tc0 / sc[_TM0], tc1 / sc[_TM1], tc2 / sc[_TM2]
-        P = ce.shape[1]
-        best, kbest = np.inf, 0
-        for k in range(P):
-            vmax = -np.inf
-            for i in range(n):
-                x = (w0 * GH[0, i * P + k] + w1 * GH[1, i * P + k]
-                     + w2 * GH[2, i * P + k]) + ce[i, k]
-                gi = (w0 * GH[0, (n + i) * P + k] + w1 * GH[1, (n + i) * P + k]
-                      + w2 * GH[2, (n + i) * P + k]) + ce[n + i, k]
-                vi = abs(x) * free[i, k] - free[i, k] + signT[i, k] * gi
-                if vi > vmax or vi != vi:
-                    vmax = vi
-            if vmax < best:
-                best, kbest = vmax, k
-        for i in range(n):
-            x = (w0 * GH[0, i * P + kbest] + w1 * GH[1, i * P + kbest]
-                 + w2 * GH[2, i * P + kbest]) + ce[i, kbest]
-            f[i] = (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x)) * fmax[i]
     ta0 = ta1 = ta2 = 0.0
+    for j in range(n):  # the pseudo-inverse thrusts, summed as long as they fit the box
+        fj = Tp[j, 0] * tc0 + Tp[j, 1] * tc1 + Tp[j, 2] * tc2
+        if not -fmax[j] <= fj <= fmax[j]:
+            break
+        ta0 += Tm[0, j] * fj
+        ta1 += Tm[1, j] * fj
+        ta2 += Tm[2, j] * fj
+    else:
+        return ta0, ta1, ta2
+    return _box(sc, fmax, Tm, GH, ce, free, signT, tc0, tc1, tc2)
+
+
+@jit
+def _box(sc, fmax, Tm, GH, ce, free, signT, tc0, tc1, tc2):
+    """The exact box solution of :func:`_actuate` (a limit binds): the pattern of least KKT
+    violation, scanned thruster by thruster, every pattern's running maximum in one
+    contiguous pass (the same maxima in the same order as one pattern at a time, so the
+    same pattern and bits); ``tau`` of its clipped thrusts."""
+    n = fmax.size
+    ta0 = ta1 = ta2 = 0.0
+    w0, w1, w2 = tc0 / sc[_TM0], tc1 / sc[_TM1], tc2 / sc[_TM2]
+    P = ce.shape[1]
+    vmax = np.full(P, -np.inf)
+    for i in range(n):
+        ox, og = i * P, (n + i) * P
+        for k in range(P):
+            x = (w0 * GH[0, ox + k] + w1 * GH[1, ox + k] + w2 * GH[2, ox + k]) + ce[i, k]
+            gi = (w0 * GH[0, og + k] + w1 * GH[1, og + k]
+                  + w2 * GH[2, og + k]) + ce[n + i, k]
+            vi = abs(x) * free[i, k] - free[i, k] + signT[i, k] * gi
+            if vi > vmax[k] or vi != vi:
+                vmax[k] = vi
+    best, kbest = np.inf, 0
+    for k in range(P):
+        if vmax[k] < best:
+            best, kbest = vmax[k], k
     for j in range(n):
-        ta0 += Tm[0, j] * f[j]
-        ta1 += Tm[1, j] * f[j]
-        ta2 += Tm[2, j] * f[j]
+        x = (w0 * GH[0, j * P + kbest] + w1 * GH[1, j * P + kbest]
+             + w2 * GH[2, j * P + kbest]) + ce[j, kbest]
+        fj = (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x)) * fmax[j]
+        ta0 += Tm[0, j] * fj
+        ta1 += Tm[1, j] * fj
+        ta2 += Tm[2, j] * fj
     return ta0, ta1, ta2
 
 
@@ -352,19 +391,24 @@ def _plant(sc, R, u, v, r, ta0, ta1, ta2):
         r2 = ta2 - (wv * u - m11 * u * v)
     else:
         r0, r1, r2 = ta0, ta1, ta2
-    d, e = R[_R_D:_R_D + 9], R[_R_E:_R_E + 9]
-    r0 -= (d[0] + u * e[0]) * u + (d[1] + u * e[1]) * v + (d[2] + u * e[2]) * r
-    r1 -= (d[3] + u * e[3]) * u + (d[4] + u * e[4]) * v + (d[5] + u * e[5]) * r
-    r2 -= (d[6] + u * e[6]) * u + (d[7] + u * e[7]) * v + (d[8] + u * e[8]) * r
-    mi = R[_R_MINV:_R_MINV + 9]
-    return (mi[0] * r0 + mi[1] * r1 + mi[2] * r2, mi[3] * r0 + mi[4] * r1 + mi[5] * r2,
-            mi[6] * r0 + mi[7] * r1 + mi[8] * r2)
+    d, e, mi = _R_D, _R_E, _R_MINV
+    r0 -= ((R[d] + u * R[e]) * u + (R[d + 1] + u * R[e + 1]) * v
+           + (R[d + 2] + u * R[e + 2]) * r)
+    r1 -= ((R[d + 3] + u * R[e + 3]) * u + (R[d + 4] + u * R[e + 4]) * v
+           + (R[d + 5] + u * R[e + 5]) * r)
+    r2 -= ((R[d + 6] + u * R[e + 6]) * u + (R[d + 7] + u * R[e + 7]) * v
+           + (R[d + 8] + u * R[e + 8]) * r)
+    return (R[mi] * r0 + R[mi + 1] * r1 + R[mi + 2] * r2,
+            R[mi + 3] * r0 + R[mi + 4] * r1 + R[mi + 5] * r2,
+            R[mi + 6] * r0 + R[mi + 7] * r1 + R[mi + 8] * r2)
 
 
-@jit
-def rhs_into(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, X, out):
+@jit_inline
+def rhs_y1(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, X, out):
     """``out = dX/dt`` of one row (parameters ``R``) at ``X`` (7,): :func:`pfctl.kernel.make_rhs`
-    (a non-finite state gives non-finite rates, as the reference's)."""
+    (a non-finite state gives non-finite rates, as the reference's). Returns the cross-track
+    error ``y1`` [m] at ``X`` (it does not depend on the heading branch ``k0``: the event
+    function's, :func:`events_y1`)."""
     x, y, psi, u, v, r, s = X[0], X[1], X[2], X[3], X[4], X[5], X[6]
     s1, y1, psi_f, kappa = _errors(path, sc, R[_R_K0], x, y, psi, s)
     sd, r_d, r_dd, e, g, cpf, spf = _guidance(sc, s1, y1, psi_f, kappa, u, v, r)
@@ -378,15 +422,33 @@ def rhs_into(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, X, out):
     out[0] = cp * u - sp * v + R[_R_C]
     out[1] = sp * u + cp * v + R[_R_C + 1]
     out[2] = r
-    out[3], out[4], out[5] = nd0, nd1, nd2
+    out[3] = nd0
+    out[4] = nd1
+    out[5] = nd2
     out[6] = sd
+    return y1
 
 
 @jit
-def events_into(path, sc, X, g):
-    """:meth:`pfctl.closedloop.ClosedLoop.events` of one state into ``g`` (4,): |y1| and
-    speed limits, finiteness, and (open path) its end; ``g[3] = 1`` on a closed path."""
-    y1 = _errors(path, sc, 0.0, X[0], X[1], X[2], X[6])[1]
+def rhs_into(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, X, out):
+    """``out = dX/dt`` of one row (parameters ``R``) at ``X`` (7,): :func:`rhs_y1` without
+    its return value."""
+    rhs_y1(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, X, out)
+
+
+@jit
+def rhs_many(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, Xs, out):
+    """:func:`rhs_into` for every state of ``Xs`` (m, 7) into ``out`` (m, 7): the kernel's
+    cost per evaluation without an integrator around it (``make bench``)."""
+    for i in range(Xs.shape[0]):
+        rhs_y1(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, Xs[i], out[i])
+
+
+@jit
+def events_y1(sc, y1, X, g):
+    """:meth:`pfctl.closedloop.ClosedLoop.events` of one state ``X`` whose cross-track error
+    ``y1`` is known, into ``g`` (4,): |y1| and speed limits, finiteness, and (open path)
+    its end; ``g[3] = 1`` on a closed path."""
     g[0] = sc[_MAXCT] - abs(y1)
     a, b, c = abs(X[3]), abs(X[4]), abs(X[5] * sc[_VLEN])
     m = a if a > b or a != a else b
@@ -398,6 +460,12 @@ def events_into(path, sc, X, g):
             fin = False
     g[2] = 1.0 if fin else -1.0
     g[3] = (sc[_LEN] - X[6] - 1e-6) if sc[_CLOSED] == 0.0 else 1.0
+
+
+@jit
+def events_into(path, sc, X, g):
+    """:func:`events_y1` of one state, its ``y1`` computed here."""
+    events_y1(sc, _errors(path, sc, 0.0, X[0], X[1], X[2], X[6])[1], X, g)
 
 
 def trivial_pack():

@@ -23,9 +23,11 @@ from .kernel_jit import (
     N_STATES,
     available,
     events_into,
+    events_y1,
     jit,
     pack,
     rhs_into,
+    rhs_y1,
     set_limits,
     trivial_pack,
 )
@@ -49,16 +51,35 @@ and tracks only this file's source) as :mod:`pfctl.ode` has them (tested equal).
 
 
 @jit
-def _dense_into(y0, h, K, theta, out):
-    """:func:`pfctl.ode._dense` at one ``theta`` into ``out``."""
-    for i in range(y0.size):
+def _dense_coeffs(K, Q):
+    """The continuous extension's polynomial coefficients of one step into ``Q`` (4, n):
+    ``Q[j, i] = sum_s _P[s, j] K[s, i]`` (summed over the stages in order), once per step
+    that needs them (:func:`_dense_at`)."""
+    for i in range(K.shape[1]):
         q0 = q1 = q2 = q3 = 0.0
         for s in range(7):
             q0 += _P[s, 0] * K[s, i]
             q1 += _P[s, 1] * K[s, i]
             q2 += _P[s, 2] * K[s, i]
             q3 += _P[s, 3] * K[s, i]
-        out[i] = y0[i] + h * (theta * (q0 + theta * (q1 + theta * (q2 + theta * q3))))
+        Q[0, i], Q[1, i], Q[2, i], Q[3, i] = q0, q1, q2, q3
+
+
+@jit
+def _dense_at(y0, h, Q, theta, out):
+    """:func:`pfctl.ode._dense` at one ``theta`` into ``out``, from :func:`_dense_coeffs`."""
+    for i in range(y0.size):
+        out[i] = y0[i] + h * (theta * (Q[0, i] + theta * (Q[1, i] + theta * (
+            Q[2, i] + theta * Q[3, i]))))
+
+
+@jit
+def _dense_into(y0, h, K, theta, out):
+    """:func:`pfctl.ode._dense` at one ``theta`` into ``out`` (:func:`_dense_coeffs` and
+    :func:`_dense_at`)."""
+    Q = np.empty((4, y0.size))
+    _dense_coeffs(K, Q)
+    _dense_at(y0, h, Q, theta, out)
 
 
 @jit
@@ -86,7 +107,13 @@ def _row(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y0, t_eval, rtol, at
          max_steps, Y, info, tinfo):
     """One row of :func:`pfctl.ode.dopri5_rows` (the same steps, in the same order):
     samples into ``Y`` (n_out, 7); ``info = [k_out, status, event, nfev, nsteps, fail]``,
-    ``tinfo = [t_hit, t_fail]``."""
+    ``tinfo = [t_hit, t_fail]``.
+
+    Lean where it changes no number: the kernel inlined (:func:`pfctl.kernel_jit.rhs_y1`),
+    the events of an accepted step from the cross-track error its last stage computed at
+    the new state (:func:`pfctl.kernel_jit.events_y1`), the continuous extension's
+    coefficients formed once per step that has a sample or an event to locate, and the
+    step's samples found by a forward scan of ``t_eval`` (sorted) from the last one."""
     n = y0.size
     n_out = t_eval.size
     tf = t_eval[n_out - 1]
@@ -96,12 +123,13 @@ def _row(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y0, t_eval, rtol, at
         Y[k_out] = y
         k_out += 1
     K = np.empty((7, n))
+    Q = np.empty((4, n))
     f = np.empty(n)
     tmp = np.empty(n)
     yi = np.empty(n)
     y_new = np.empty(n)
     err = np.empty(n)
-    rhs_into(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y, f)
+    rhs_y1(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y, f)
     nfev = 1
     g_prev = np.empty(4)
     g_new = np.empty(4)
@@ -119,7 +147,7 @@ def _row(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y0, t_eval, rtol, at
     for i in range(n):
         yi[i] = y[i] + h0 * f[i]
     f1 = np.empty(n)
-    rhs_into(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, yi, f1)
+    rhs_y1(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, yi, f1)
     nfev += 1
     for i in range(n):
         err[i] = (f1[i] - f[i]) / tmp[i]
@@ -141,21 +169,23 @@ def _row(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y0, t_eval, rtol, at
         if ha < 1e-12 * max(1.0, abs(t)):
             status, fail, t_fail = FAILED, FAIL_UNDERFLOW, t
             break
-        K[0] = f
+        for i in range(n):
+            K[0, i] = f[i]
         for stage in range(1, 6):
             for i in range(n):
                 acc = 0.0
                 for q in range(stage):
                     acc += _A[stage, q] * K[q, i]
                 yi[i] = y[i] + ha * acc
-            rhs_into(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, yi, K[stage])
+            rhs_y1(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, yi, K[stage])
         for i in range(n):
             acc = 0.0
             for q in range(6):
                 acc += _B[q] * K[q, i]
             y_new[i] = y[i] + ha * acc
-        rhs_into(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y_new, f_new)
-        K[6] = f_new
+        y1_new = rhs_y1(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y_new, f_new)
+        for i in range(n):
+            K[6, i] = f_new[i]
         nfev += 6
         finite = True
         for i in range(n):
@@ -179,15 +209,19 @@ def _row(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y0, t_eval, rtol, at
             continue
         tn = t + ha
         nsteps += 1
-        events_into(path, sc, y_new, g_new)
+        events_y1(sc, y1_new, y_new, g_new)
         t_stop = tn
         best = np.inf
+        have_q = False
         for e in range(4):
             if g_prev[e] >= 0 and g_new[e] < 0:  # bisection on the interpolant
+                if not have_q:
+                    _dense_coeffs(K, Q)
+                    have_q = True
                 lo, hi = t, tn
                 for _ in range(50):
                     mid = 0.5 * (lo + hi)
-                    _dense_into(y, ha, K, (mid - t) / ha, yi)
+                    _dense_at(y, ha, Q, (mid - t) / ha, yi)
                     events_into(path, sc, yi, gm)
                     if gm[e] >= 0:
                         lo = mid
@@ -197,21 +231,30 @@ def _row(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y0, t_eval, rtol, at
                     best, event = hi, e
         if best < np.inf:
             status, t_hit, t_stop = EVENT, best, best
-        g_prev[:] = g_new
-        k_new = np.searchsorted(t_eval, t_stop + 1e-12, side="right")
+        for e in range(4):
+            g_prev[e] = g_new[e]
+        k_new = k_out  # np.searchsorted(t_eval, t_stop + 1e-12, side="right")
+        t_last = t_stop + 1e-12
+        while k_new < n_out and not t_last < t_eval[k_new]:
+            k_new += 1
         for idx in range(k_out, k_new):
             te = t_eval[idx]
             if te >= tn:
-                Y[idx] = y_new
+                for i in range(n):
+                    Y[idx, i] = y_new[i]
             else:
-                _dense_into(y, ha, K, (te - t) / ha, Y[idx])
+                if not have_q:
+                    _dense_coeffs(K, Q)
+                    have_q = True
+                _dense_at(y, ha, Q, (te - t) / ha, Y[idx])
         if k_new > k_out:
             k_out = k_new
         if status == RUNNING:
             fac = min(10.0, 0.9 * en ** -0.2) if en > 0 else 10.0
             t = tn
-            y[:] = y_new
-            f[:] = f_new
+            for i in range(n):
+                y[i] = y_new[i]
+                f[i] = f_new[i]
             h = ha * fac
             if t >= tf:
                 status = DONE
