@@ -32,6 +32,14 @@ from .kernel_jit import (
     trivial_pack,
 )
 
+KERNEL_SHA256 = "110bcc89637e808f7d7402bd8f6fcbb2ff223b8c3e943d57eb6efe73b34d355c"
+"""sha256 of ``pfctl/kernel_jit.py``. numba's on-disk cache (``cache=True``) keys a
+compiled function by its own source file only, and the functions here carry the kernel
+compiled into them (:func:`pfctl.kernel_jit.rhs_y1` is inlined): after an edit of
+``kernel_jit.py`` alone they would keep loading the old kernel from the cache.
+``tests/test_kernel_jit.py`` fails until this value is updated, and updating it changes
+this file, which recompiles them."""
+
 RUNNING, DONE, EVENT, FAILED = 0, 1, 2, 3
 """Row status codes (those of :func:`pfctl.ode.dopri5_rows`)."""
 FAIL_STEPS, FAIL_UNDERFLOW, FAIL_NONFINITE = 1, 2, 3

@@ -192,3 +192,125 @@ def test_a_row_does_not_depend_on_its_batch(config_design, circle_spec_dict, mak
 def test_warm_loads_without_error():
     ode_jit.warm()
     assert kernel_jit.available()
+
+
+def test_the_integrators_cache_follows_the_kernels_source():
+    """numba's cache keys ode_jit's functions by ode_jit.py alone, and they carry the kernel
+    compiled into them: ode_jit.py records kernel_jit.py's hash, so that an edit of the
+    kernel changes ode_jit.py too (and its cached functions are compiled again)."""
+    import hashlib
+    from pathlib import Path
+
+    src = Path(kernel_jit.__file__).read_bytes()
+    assert ode_jit.KERNEL_SHA256 == hashlib.sha256(src).hexdigest(), (
+        "pfctl/kernel_jit.py changed: set ode_jit.KERNEL_SHA256 to "
+        f"{hashlib.sha256(src).hexdigest()!r}")
+
+
+# ------------------------------------------------- the lean paths, each against the plain one
+def test_the_events_reuse_the_cross_track_error_of_the_rhs(config_design, circle_spec_dict,
+                                                           make_spec):
+    """The integrator takes an accepted step's |y1| event from the rhs at the new state
+    (rhs_y1): bitwise the event function's own (events_into), on the circle and on a
+    waypoint path (several segments), heading branch k0 != 0 included."""
+    design = config_design("paper_circle")[1]
+    for name in ("ccw_circle", "waypoints"):
+        loop = build_loop(make_spec(_spec_variant(circle_spec_dict, name)), design)
+        X = random_states(loop, np.random.default_rng(5))
+        loop = _started(loop, X)
+        packed = kernel_jit.pack(loop)
+        kernel_jit.set_limits(packed[1], 40.0, 5.0)
+        rows = packed[-1].copy()
+        rows[0, kernel_jit._R_K0] = 2.0  # another heading branch: y1 does not depend on it
+        out, g_ref, g = np.empty(7), np.empty(4), np.empty(4)
+        for x in X:
+            for R in (packed[-1][0], rows[0]):
+                y1 = kernel_jit.rhs_y1(*packed[:-1], R, x, out)
+                kernel_jit.events_into(packed[0], packed[1], x, g_ref)
+                kernel_jit.events_y1(packed[1], y1, x, g)
+                assert np.array_equal(g, g_ref)
+
+
+def test_rhs_many_is_rhs_into(circle):
+    loop, X = _check(circle[2], 6)
+    packed = kernel_jit.pack(loop)
+    many = np.empty_like(X)
+    kernel_jit.rhs_many(*packed[:-1], packed[-1][0], X, many)
+    one = np.empty_like(X)
+    for i, x in enumerate(X):
+        kernel_jit.rhs_into(*packed[:-1], packed[-1][0], x, one[i])
+    assert np.array_equal(many, one)
+
+
+def test_the_segment_bisection_is_searchsorted(config_design, circle_spec_dict, make_spec):
+    loop = build_loop(make_spec(_spec_variant(circle_spec_dict, "waypoints")),
+                      config_design("paper_circle")[1])
+    s0 = np.ascontiguousarray(loop.path.s0, float)
+    assert s0.size > 2
+    path = np.vstack([s0, np.zeros((4, s0.size))])
+    rng = np.random.default_rng(8)
+    for s in np.concatenate([s0, np.nextafter(s0, -np.inf), np.nextafter(s0, np.inf),
+                             rng.uniform(-10, s0[-1] + 10, 200), [np.inf, -np.inf, np.nan]]):
+        i = np.searchsorted(s0, s, side="right") - 1
+        assert kernel_jit._segment(path, s0.size, s) == min(max(i, 0), s0.size - 1), s
+
+
+def _box_pattern_by_pattern(sc, fmax, Tm, GH, ce, free, signT, tc):
+    """The box solution as the compiled kernel had it before (one pattern at a time)."""
+    n, P = fmax.size, ce.shape[1]
+    w = [tc[j] / sc[kernel_jit._TM0 + j] for j in range(3)]
+    best, kbest = np.inf, 0
+    for k in range(P):
+        vmax = -np.inf
+        for i in range(n):
+            x = (w[0] * GH[0, i * P + k] + w[1] * GH[1, i * P + k]
+                 + w[2] * GH[2, i * P + k]) + ce[i, k]
+            gi = (w[0] * GH[0, (n + i) * P + k] + w[1] * GH[1, (n + i) * P + k]
+                  + w[2] * GH[2, (n + i) * P + k]) + ce[n + i, k]
+            vi = abs(x) * free[i, k] - free[i, k] + signT[i, k] * gi
+            if vi > vmax or vi != vi:
+                vmax = vi
+        if vmax < best:
+            best, kbest = vmax, k
+    f = []
+    for i in range(n):
+        x = (w[0] * GH[0, i * P + kbest] + w[1] * GH[1, i * P + kbest]
+             + w[2] * GH[2, i * P + kbest]) + ce[i, kbest]
+        f.append((-1.0 if x < -1.0 else (1.0 if x > 1.0 else x)) * fmax[i])
+    return tuple(sum(Tm[r, j] * f[j] for j in range(n)) for r in range(3)), np.array(f)
+
+
+def test_the_box_scan_is_the_pattern_by_pattern_scan(circle):
+    """_box scans the thrusters outer, the patterns inner (contiguous): the same pattern and
+    the same bits as one pattern at a time, and the allocator's box solution."""
+    loop = circle[2]
+    X = random_states(loop, np.random.default_rng(9))
+    loop = _started(loop, X)
+    packed = kernel_jit.pack(loop)
+    sc, (Tp, fmax, Tm, GH, ce, free, signT) = packed[1], packed[3:10]
+    tau = loop.evaluate(X)["tau_cmd"]
+    sat = np.any(np.abs(tau @ Tp.T) > fmax, axis=1)
+    assert np.count_nonzero(sat) >= 20
+    ref = loop.allocator.solve_box(tau[sat])
+    for t, f_ref in zip(tau[sat], ref):
+        got = kernel_jit._box(sc, fmax, Tm, GH, ce, free, signT, *t)
+        want, f = _box_pattern_by_pattern(sc, fmax, Tm, GH, ce, free, signT, t)
+        assert got == want
+        np.testing.assert_allclose(f, f_ref, rtol=1e-12, atol=1e-9 * np.max(fmax))
+
+
+def test_the_dense_coefficients_once_per_step_are_odes_continuous_extension():
+    from pfctl import ode
+
+    rng = np.random.default_rng(10)
+    for _ in range(20):
+        y0, K, h = rng.normal(size=7), rng.normal(size=(7, 7)), float(rng.uniform(0.01, 2))
+        Q = np.empty((4, 7))
+        ode_jit._dense_coeffs(K, Q)
+        for theta in (0.0, 0.3, 1.0):
+            got, alone = np.empty(7), np.empty(7)
+            ode_jit._dense_at(y0, h, Q, theta, got)
+            ode_jit._dense_into(y0, h, K, theta, alone)
+            assert np.array_equal(got, alone)
+            np.testing.assert_allclose(got, ode._dense(y0, h, K, theta), rtol=1e-14,
+                                       atol=1e-14)
