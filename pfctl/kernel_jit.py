@@ -107,9 +107,17 @@ def _flat(A) -> np.ndarray:
 
 
 def _own(a) -> np.ndarray:
-    """A writable C-contiguous float copy (numba types read-only arrays apart, and the
-    allocator's shared maps are read-only)."""
+    """A writable C-contiguous float copy."""
     return np.array(a, float, order="C")
+
+
+def _ro(a) -> np.ndarray:
+    """``a`` as a read-only C-contiguous float array, without a copy where it is one
+    already (the allocator's shared active-set maps, ~350 kB for six thrusters, are
+    read-only; numba types read-only arrays apart, so these four are always read-only)."""
+    v = np.ascontiguousarray(a, float).view()
+    v.flags.writeable = False
+    return v
 
 
 def pack(loop):
@@ -123,16 +131,13 @@ def pack(loop):
     p, ctrl, ves = loop.path, loop.controller, loop.vessel
     kin = ctrl.kin
     path = np.ascontiguousarray(np.array([p.s0, p.x0, p.y0, p.h0, p.k], float))
-    sc = np.zeros(N_SC)
-    sc[[_LEN, _CLOSED, _THETA]] = p.length, float(bool(p.closed)), float(p.total_turning)
-    sc[[_K1, _K2, _THA, _EPS, _GAM, _UD, _VD, _SIGN, _BETA, _VDES]] = (
-        kin.K1, kin.K2, kin.theta_a, kin.eps, kin.gamma, kin.u_d, kin.v_d, kin.sign,
-        kin.beta, kin.V_d)
-    sc[[_PMIN, _PMAX, _TWOMU, _FF]] = (ctrl.p_min, ctrl.p_max, 2.0 * float(ctrl.mu),
-                                       float(ctrl.law == "feedforward"))
-    sc[[_VLEN, _LIMIT, _TRUTH]] = ves.length, float(bool(loop.limit)), float(
-        loop.rows.M is not None)
-    sc[[_TM0, _TM1, _TM2]] = np.asarray(ves.tau_max, float)
+    tm = np.asarray(ves.tau_max, float)
+    sc = np.array([  # in the order of the indices _LEN ... _TM2
+        p.length, float(bool(p.closed)), float(p.total_turning), kin.K1, kin.K2,
+        kin.theta_a, kin.eps, kin.gamma, kin.u_d, kin.v_d, kin.sign, kin.beta, kin.V_d,
+        ctrl.p_min, ctrl.p_max, 2.0 * float(ctrl.mu), float(ctrl.law == "feedforward"),
+        0.0, 0.0, ves.length, 0.0, float(bool(loop.limit)), float(loop.rows.M is not None),
+        tm[0], tm[1], tm[2]], float)
     Dq_nom = ves.D0 + sum((q * Dk for q, Dk in zip(ves.q_nominal, ves.Dq)), np.zeros((3, 3)))
     law = np.ascontiguousarray(np.array([
         _flat(ctrl.W_ends[0] @ ctrl.P), _flat(ctrl.W_ends[1] @ ctrl.P), _flat(ctrl.PinvKz),
@@ -142,11 +147,11 @@ def pack(loop):
     if alloc is not None:
         sc[_ALLOC] = 1.0
         s = alloc.sets
-        al = tuple(_own(a) for a in (alloc.T_pinv, alloc.f_max, alloc.thrusters.T, s.GH,
-                                     s.ce, s.free, s.signT))
+        al = (*(_own(a) for a in (alloc.T_pinv, alloc.f_max, alloc.thrusters.T)),
+              *(_ro(a) for a in (s.GH, s.ce, s.free, s.signT)))
     else:
-        z2, z1 = np.zeros((1, 1)), np.zeros(1)
-        al = (np.zeros((1, 3)), z1, np.zeros((3, 1)), z2, z2, z2, z2)
+        z2 = _ro(np.zeros((1, 1)))
+        al = (np.zeros((1, 3)), np.zeros(1), np.zeros((3, 1)), z2, z2, z2, z2)
     pr = loop.rows
     k = pr.n
     rows = np.zeros((k, N_ROW))
@@ -473,8 +478,8 @@ def trivial_pack():
     loading the compiled functions with the types a real call has."""
     sc = np.zeros(N_SC)
     sc[[_LEN, _CLOSED, _PMAX, _TWOMU, _EPS, _GAM, _TM0, _TM1, _TM2]] = 1.0
-    al = (np.zeros((1, 3)), np.ones(1), np.zeros((3, 1)), np.zeros((3, 2)),
-          np.zeros((2, 1)), np.zeros((1, 1)), np.zeros((1, 1)))
+    al = (np.zeros((1, 3)), np.ones(1), np.zeros((3, 1)), _ro(np.zeros((3, 2))),
+          _ro(np.zeros((2, 1))), _ro(np.zeros((1, 1))), _ro(np.zeros((1, 1))))
     return (np.zeros((5, 1)), sc, np.zeros((8, 9)), *al, np.zeros((1, N_ROW)))
 
 

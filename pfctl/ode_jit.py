@@ -32,7 +32,7 @@ from .kernel_jit import (
     trivial_pack,
 )
 
-KERNEL_SHA256 = "110bcc89637e808f7d7402bd8f6fcbb2ff223b8c3e943d57eb6efe73b34d355c"
+KERNEL_SHA256 = "9fba0c000af82197bb50e36a140cf894622d78e53111bd62895fbd02ba37f2bf"
 """sha256 of ``pfctl/kernel_jit.py``. numba's on-disk cache (``cache=True``) keys a
 compiled function by its own source file only, and the functions here carry the kernel
 compiled into them (:func:`pfctl.kernel_jit.rhs_y1` is inlined): after an edit of

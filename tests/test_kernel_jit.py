@@ -97,8 +97,10 @@ def test_a_perturbed_constant_is_detected(circle):
     packed = kernel_jit.pack(loop)
     R = np.array([kernel.make_rhs(loop)(0.0, x) for x in X])
     for arr, idx in ((packed[1], 4), (packed[2], (6, 0)), (packed[-1], (0, 9))):
-        bad = [a.copy() for a in packed]
         k = next(i for i, a in enumerate(packed) if a is arr)
+        bad = [a.copy() for a in packed]
+        for a, b in zip(packed, bad):  # the same types (read-only maps stay read-only)
+            b.flags.writeable = a.flags.writeable
         bad[k][idx] *= 1 + 1e-9
         out = np.empty((len(X), 7))
         for i, x in enumerate(X):
