@@ -36,7 +36,7 @@ def _median_time(fn, repeat=5):
     return statistics.median(times), out
 
 
-def naive_euler(rhs, X0, t_final, rate=50.0):
+def naive_euler(rhs, X0, t_final, rate=50.0, timed=False):
     """The naive baseline: fixed-step explicit Euler at ``rate`` Hz in a Python loop, the
     way common marine simulators (e.g. the Python port of Fossen's MSS) run a vessel:
     each step evaluates the right-hand side once and logs state and rate into a
@@ -44,11 +44,21 @@ def naive_euler(rhs, X0, t_final, rate=50.0):
     :func:`main` gives it the straightforward array-based reference ``ClosedLoop.rhs``
     and pfctl's scalar kernel (the fair comparison: same rhs on both sides).
 
-    Returns ``(X_final, log, seconds spent inside rhs)``."""
+    ``timed``: also clock every rhs call (two ``perf_counter`` calls a step, a few
+    percent of the loop: only the breakdown's instrumented runs, never a ratio's).
+
+    Returns ``(X_final, log, seconds spent inside rhs or None)``."""
     dt = 1.0 / rate
     X = X0.copy()
     n = int(round(t_final * rate))
     sim_data = np.empty((n, 2 * X.size))
+    if not timed:
+        for k in range(n):
+            dX = rhs(k * dt, X)
+            sim_data[k, :X.size] = X
+            sim_data[k, X.size:] = dX
+            X = X + dt * dX
+        return X, sim_data, None
     in_rhs = 0.0
     clock = time.perf_counter
     for k in range(n):
@@ -208,15 +218,16 @@ def _process(cmd, cwd=None, env=None) -> tuple[float, float]:
     return statistics.median(walls), statistics.median(cpus)
 
 
-def _compiled_figures(loop, spec, X0, tf, rate, t_naive, t_naive_k, nfev, X):
+def _compiled_figures(loop, spec, X0, tf, rate, t_naive, t_naive_k, X, vs):
     """The compiled engine (:mod:`pfctl.ode_jit`, what sweeps use) on the same run, against
-    the naive Euler loop: printed; returns its cost per rhs evaluation [s] (None without
-    numba)."""
+    the naive Euler loop: printed; returns its cost per rhs evaluation in its DOPRI5 loop
+    (everything from the Python call to the returned samples, divided by the evaluations)
+    and the compiled kernel's alone [s] (None, None without numba)."""
     from . import kernel_jit, ode_jit
 
     if not kernel_jit.available():
         print("compiled engine: numba not installed; skipped")
-        return None
+        return None, None
     sim = spec.simulation
     t_eval = np.linspace(0.0, tf, int(np.floor(tf * sim.output_rate + 1e-9)) + 1)
 
@@ -227,11 +238,18 @@ def _compiled_figures(loop, spec, X0, tf, rate, t_naive, t_naive_k, nfev, X):
     t_load = time.perf_counter()
     ode_jit.warm()
     ode_jit.euler(loop, X0, 1.0, rate)
-    t_load = time.perf_counter() - t_load
-    t_c, r = _median_time(run)
-    t_e, (Xe, _) = _median_time(lambda: ode_jit.euler(loop, X0, tf, rate))
     packed = kernel_jit.pack(loop)
     args, row = packed[:-1], packed[-1][0]
+    states = np.ascontiguousarray(X)
+    rates = np.empty_like(states)
+    kernel_jit.rhs_many(*args, row, states, rates)
+    t_load = time.perf_counter() - t_load
+    t_c, r = _median_time(run)
+    t_e, _ = _median_time(lambda: ode_jit.euler(loop, X0, tf, rate))
+    passes = 20
+    t_k, _ = _median_time(lambda: [kernel_jit.rhs_many(*args, row, states, rates)
+                                   for _ in range(passes)])
+    kernel_alone = t_k / passes / len(states)
 
     def compiled_rhs(t, X):  # the compiled rhs called from Python, one state per call
         out = np.empty(X.size)
@@ -241,17 +259,22 @@ def _compiled_figures(loop, spec, X0, tf, rate, t_naive, t_naive_k, nfev, X):
     t_pc, _ = _median_time(lambda: naive_euler(compiled_rhs, X0, tf, rate))
     dX = float(np.max(np.abs(r.y[-1] - X[-1])))
     print(f"compiled pfctl's DOPRI5 loop and kernel compiled (numba, what sweeps use; "
-          f"loading it took {t_load:.2f} s in this process): {1e3 * t_c:.2f} ms wall "
-          f"({r.nfev} rhs evaluations; last state within {dX:.1e} of the scalar run)")
+          f"loading it took {t_load:.2f} s in this process): {1e3 * t_c:.3f} ms wall "
+          f"({vs(t_c)}; {r.nfev} rhs evaluations, {1e9 * t_c / r.nfev:.0f} ns each with "
+          f"the integrator and the Python entry; last state within {dX:.1e} of the "
+          "scalar run)")
     print(f"ratio   naive Euler on pfctl's scalar kernel / compiled pfctl: {t_naive_k:.3f} s "
-          f"/ {1e3 * t_c:.2f} ms = {t_naive_k / t_c:.0f}x; on the reference rhs: "
+          f"/ {1e3 * t_c:.3f} ms = {t_naive_k / t_c:.0f}x; on the reference rhs: "
           f"{t_naive / t_c:.0f}x (not the same rhs on both sides)")
     print(f"ratio   FAIR, compiled: the same compiled rhs on both sides, naive Euler's loop in "
-          f"Python: {t_pc:.3f} s / {1e3 * t_c:.2f} ms = {t_pc / t_c:.0f}x")
+          f"Python: {t_pc:.3f} s ({vs(t_pc)}) / {1e3 * t_c:.3f} ms ({vs(t_c)}) = "
+          f"{t_pc / t_c:.0f}x (medians of {REPEAT} each; the naive side's "
+          f"{1e6 * t_pc / round(tf * rate):.2f} us a step is mostly the call of the compiled "
+          f"rhs from Python)")
     print(f"ratio   naive Euler compiled too (its loop and the compiled kernel, log "
-          f"preallocated) / compiled pfctl: {1e3 * t_e:.2f} ms / {1e3 * t_c:.2f} ms = "
+          f"preallocated) / compiled pfctl: {1e3 * t_e:.2f} ms / {1e3 * t_c:.3f} ms = "
           f"{t_e / t_c:.1f}x (the integration strategy alone, both compiled)")
-    return t_c / r.nfev
+    return t_c / r.nfev, kernel_alone
 
 
 def main() -> None:
@@ -284,10 +307,14 @@ def main() -> None:
     t_sim_ref, _ = _median_time(lambda: integrate(loop, spec, rhs=loop.rhs))
     i0 = spec.simulation.initial
     X0 = loop.initial_state(np.array([i0.x, i0.y, i0.psi]), np.array([i0.u, i0.v, i0.r]))
-    t_naive, (Xn, _, naive_in_rhs) = _median_time(
-        lambda: naive_euler(loop.rhs, X0, tf, rate))
-    t_naive_k, (_, _, naive_k_in_rhs) = _median_time(
-        lambda: naive_euler(kernel, X0, tf, rate))
+    t_naive, (Xn, _, _) = _median_time(lambda: naive_euler(loop.rhs, X0, tf, rate))
+    t_naive_k, _ = _median_time(lambda: naive_euler(kernel, X0, tf, rate))
+    runs = []
+    for _ in range(REPEAT):  # instrumented naive runs (breakdown only), median by wall time
+        t0 = time.perf_counter()
+        acc = naive_euler(kernel, X0, tf, rate, timed=True)[2]
+        runs.append((time.perf_counter() - t0, acc))
+    t_naive_k_timed, naive_k_in_rhs = sorted(runs)[REPEAT // 2]
     c_ref, c_ker = _per_evaluation(loop.rhs, X), _per_evaluation(kernel, X)
     runs = []
     for _ in range(REPEAT):  # instrumented runs: (wall, inside rhs), median by wall time
@@ -314,7 +341,9 @@ def main() -> None:
     print(f"    cost of one evaluation    reference {1e6 * c_ref:.1f} us, kernel "
           f"{1e6 * c_ker:.1f} us = {c_ref / c_ker:.1f}x cheaper (alone, on the run's samples)")
     print(f"    naive wall time           {naive_k_in_rhs:.3f} s inside the kernel rhs, "
-          f"{t_naive_k - naive_k_in_rhs:.3f} s in the loop and its log")
+          f"{t_naive_k_timed - naive_k_in_rhs:.3f} s in the loop and its log (instrumented "
+          f"run: {t_naive_k_timed:.3f} s; the ratios use the loop without the clock, "
+          f"{t_naive_k:.3f} s)")
     print(f"    pfctl wall time           {1e3 * pfctl_in_rhs:.1f} ms inside the rhs, "
           f"{1e3 * (t_sim_timed - pfctl_in_rhs):.1f} ms in the integrator, events, sampling "
           f"(instrumented run, median of {REPEAT})")
@@ -326,7 +355,8 @@ def main() -> None:
     print(f"    same rhs in both: reference  naive {t_naive:.3f} s / pfctl {t_sim_ref:.3f} s "
           f"= {t_naive / t_sim_ref:.1f}x (the integration strategy alone)")
 
-    compiled = _compiled_figures(loop, spec, X0, tf, rate, t_naive, t_naive_k, nfev, X)
+    compiled, compiled_alone = _compiled_figures(loop, spec, X0, tf, rate, t_naive,
+                                                 t_naive_k, X, vs)
 
     fl_py, fl_np = python_floor(), numpy_floor()
     print(f"floor   one rhs evaluation is ~{FLOOR_FLOPS} flops + {FLOOR_TRANSCENDENTAL} "
@@ -336,9 +366,11 @@ def main() -> None:
           f"{c_ker / fl_py:.2f}x the Python floor; reference rhs {1e6 * c_ref:.1f} us = "
           f"{c_ref / fl_py:.1f}x")
     if compiled is not None:
-        print(f"        compiled kernel (in pfctl's compiled DOPRI5 loop) "
-              f"{1e9 * compiled:.0f} ns per evaluation = {compiled / fl_py:.3f}x the Python "
-              f"floor, {compiled / fl_np:.2f}x the numpy-per-row floor")
+        print(f"        compiled kernel alone (on the run's {len(X)} samples) "
+              f"{1e9 * compiled_alone:.0f} ns per evaluation = {compiled_alone / fl_py:.3f}x "
+              f"the Python floor, {compiled_alone / fl_np:.2f}x the numpy-per-row floor; in "
+              f"pfctl's compiled DOPRI5 loop (integrator and Python entry included) "
+              f"{1e9 * compiled:.0f} ns = {compiled / fl_py:.3f}x, {compiled / fl_np:.2f}x")
 
     with tempfile.TemporaryDirectory() as tmp:
         run = Path(tmp) / "run"

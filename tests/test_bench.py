@@ -35,7 +35,9 @@ def test_naive_euler_is_euler_and_logs_every_step():
     np.testing.assert_allclose(log[:, :3], (1 - 0.02) ** k * X0, rtol=1e-12)
     np.testing.assert_allclose(log[:, 3:], -log[:, :3], rtol=0, atol=0)
     np.testing.assert_allclose(X, (1 - 0.02) ** 100 * X0, rtol=1e-12)
-    assert log.shape == (100, 6) and in_rhs >= 0
+    assert log.shape == (100, 6) and in_rhs is None
+    Xt, logt, in_rhs = naive_euler(lambda t, x: -x, X0, t_final=2.0, rate=50.0, timed=True)
+    assert np.array_equal(logt, log) and np.array_equal(Xt, X) and in_rhs >= 0
 
 
 def test_compiled_euler_is_the_same_euler(config_design):
