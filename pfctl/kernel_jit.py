@@ -61,11 +61,20 @@ def jit(fn):
     return njit(cache=True, nogil=True)(fn) if njit is not None else fn
 
 
-def jit_inline(fn):
-    """:func:`jit`, and inlined into every compiled caller (LLVM ``alwaysinline``): a call
-    of a function with a dozen array arguments costs ~140 ns, about half the kernel's
-    arithmetic."""
-    return njit(cache=True, nogil=True, forceinline=True)(fn) if njit is not None else fn
+def jit_kernel(fn=None, *, inline=False):
+    """:func:`jit` for the kernel's own functions: without numba's reference counting
+    (``_nrt=False``; they allocate nothing, and their arrays are borrowed from the caller
+    for the call), ``inline``: inlined into every compiled caller (LLVM ``alwaysinline``).
+
+    Why: numba counts references to every array argument on entry and exit of a
+    function, atomic operations that its pruning pass does not remove here; with the
+    kernel's 13 arrays that was ~15 atomic pairs and ~190 ns of an evaluation's ~360 ns
+    (the arithmetic is unchanged, so are the bits)."""
+    if fn is None:
+        return lambda f: jit_kernel(f, inline=inline)
+    if njit is None:
+        return fn
+    return njit(cache=True, nogil=True, _nrt=False, forceinline=inline)(fn)
 
 
 TWO_PI = 2.0 * pi
@@ -170,7 +179,7 @@ def pack(loop):
     return (path, sc, law, *al, np.ascontiguousarray(rows))
 
 
-@jit
+@jit_kernel
 def _segment(path, n, s):
     """The segment of arc length ``s``: ``np.searchsorted(s0, s, side="right") - 1``
     clipped to ``[0, n - 1]`` (the same index, NaN last as numpy sorts it), by bisection
@@ -188,7 +197,7 @@ def _segment(path, n, s):
     return 0 if i < 0 else (n - 1 if i >= n else i)
 
 
-@jit
+@jit_kernel
 def _errors(path, sc, k0, x, y, psi, s):
     """:func:`pfctl.kernel.make_path_errors` (started: ``k0`` given): ``(s1, y1, psi_f,
     kappa)``."""
@@ -225,7 +234,7 @@ def _errors(path, sc, k0, x, y, psi, s):
     return (c * dx + sn * dy, -sn * dx + c * dy, ((psi - psi_l - TWO_PI * k0) + pi) - pi, kk)
 
 
-@jit
+@jit_kernel
 def _guidance(sc, s1, y1, psi_f, kappa, u, v, r):
     """:func:`pfctl.kernel.make_guidance`: ``(sd, r_d, r_dd, e, g, cpf, spf)``."""
     K1, K2, theta_a, eps, gamma = sc[_K1], sc[_K2], sc[_THA], sc[_EPS], sc[_GAM]
@@ -279,7 +288,7 @@ def _guidance(sc, s1, y1, psi_f, kappa, u, v, r):
     return sd, r_d, r_dd, e, g, cpf, spf
 
 
-@jit
+@jit_kernel
 def _law(sc, L, s1, y1, u, v, r, r_d, r_dd, e, g, cpf, spf):
     """:func:`pfctl.kernel.make_law`: ``tau_cmd`` (3 floats). ``L`` rows: the gains at the
     two ends ``Ka, Kb``, ``PinvKz``, ``Pinv``, ``Binv``, ``B_u``, ``a0``, ``a1`` (3x3 each,
@@ -323,7 +332,7 @@ def _law(sc, L, s1, y1, u, v, r, r_d, r_dd, e, g, cpf, spf):
             L[5, 6] * uc0 + L[5, 7] * uc1 + L[5, 8] * uc2)
 
 
-@jit
+@jit_kernel
 def _actuate(sc, Tp, fmax, Tm, GH, ce, free, signT, tc0, tc1, tc2):
     """:func:`pfctl.kernel.make_actuators` without thrust states: ``tau`` (3 floats); a
     binding limit is solved as :meth:`pfctl.allocation.Allocator.solve_box`.
@@ -351,30 +360,32 @@ def _actuate(sc, Tp, fmax, Tm, GH, ce, free, signT, tc0, tc1, tc2):
     return _box(sc, fmax, Tm, GH, ce, free, signT, tc0, tc1, tc2)
 
 
-@jit
+@jit_kernel
 def _box(sc, fmax, Tm, GH, ce, free, signT, tc0, tc1, tc2):
-    """The exact box solution of :func:`_actuate` (a limit binds): the pattern of least KKT
-    violation, scanned thruster by thruster, every pattern's running maximum in one
-    contiguous pass (the same maxima in the same order as one pattern at a time, so the
-    same pattern and bits); ``tau`` of its clipped thrusts."""
+    """The exact box solution of :func:`_actuate` (a limit binds): the first pattern of
+    least KKT violation (the largest violation over the thrusters, NaN counting as the
+    largest), and ``tau`` of its clipped thrusts. A pattern's scan stops once its violation
+    reaches the best so far: it can no longer be taken (a larger or NaN maximum is not
+    ``< best``), so the pattern and the bits are those of the full scan."""
     n = fmax.size
-    ta0 = ta1 = ta2 = 0.0
     w0, w1, w2 = tc0 / sc[_TM0], tc1 / sc[_TM1], tc2 / sc[_TM2]
     P = ce.shape[1]
-    vmax = np.full(P, -np.inf)
-    for i in range(n):
-        ox, og = i * P, (n + i) * P
-        for k in range(P):
-            x = (w0 * GH[0, ox + k] + w1 * GH[1, ox + k] + w2 * GH[2, ox + k]) + ce[i, k]
-            gi = (w0 * GH[0, og + k] + w1 * GH[1, og + k]
-                  + w2 * GH[2, og + k]) + ce[n + i, k]
-            vi = abs(x) * free[i, k] - free[i, k] + signT[i, k] * gi
-            if vi > vmax[k] or vi != vi:
-                vmax[k] = vi
     best, kbest = np.inf, 0
     for k in range(P):
-        if vmax[k] < best:
-            best, kbest = vmax[k], k
+        vmax = -np.inf
+        for i in range(n):
+            x = (w0 * GH[0, i * P + k] + w1 * GH[1, i * P + k]
+                 + w2 * GH[2, i * P + k]) + ce[i, k]
+            gi = (w0 * GH[0, (n + i) * P + k] + w1 * GH[1, (n + i) * P + k]
+                  + w2 * GH[2, (n + i) * P + k]) + ce[n + i, k]
+            vi = abs(x) * free[i, k] - free[i, k] + signT[i, k] * gi
+            if vi > vmax or vi != vi:
+                vmax = vi
+            if not vmax < best:
+                break
+        if vmax < best:
+            best, kbest = vmax, k
+    ta0 = ta1 = ta2 = 0.0
     for j in range(n):
         x = (w0 * GH[0, j * P + kbest] + w1 * GH[1, j * P + kbest]
              + w2 * GH[2, j * P + kbest]) + ce[j, kbest]
@@ -385,7 +396,7 @@ def _box(sc, fmax, Tm, GH, ce, free, signT, tc0, tc1, tc2):
     return ta0, ta1, ta2
 
 
-@jit
+@jit_kernel
 def _plant(sc, R, u, v, r, ta0, ta1, ta2):
     """:func:`pfctl.kernel.make_plant` for one row's parameters ``R`` (N_ROW,)."""
     if sc[_TRUTH] > 0.0:
@@ -408,7 +419,7 @@ def _plant(sc, R, u, v, r, ta0, ta1, ta2):
             R[mi + 6] * r0 + R[mi + 7] * r1 + R[mi + 8] * r2)
 
 
-@jit_inline
+@jit_kernel(inline=True)
 def rhs_y1(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, X, out):
     """``out = dX/dt`` of one row (parameters ``R``) at ``X`` (7,): :func:`pfctl.kernel.make_rhs`
     (a non-finite state gives non-finite rates, as the reference's). Returns the cross-track
@@ -449,7 +460,7 @@ def rhs_many(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, Xs, out):
         rhs_y1(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, Xs[i], out[i])
 
 
-@jit
+@jit_kernel(inline=True)
 def events_y1(sc, y1, X, g):
     """:meth:`pfctl.closedloop.ClosedLoop.events` of one state ``X`` whose cross-track error
     ``y1`` is known, into ``g`` (4,): |y1| and speed limits, finiteness, and (open path)

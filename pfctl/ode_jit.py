@@ -32,7 +32,7 @@ from .kernel_jit import (
     trivial_pack,
 )
 
-KERNEL_SHA256 = "9fba0c000af82197bb50e36a140cf894622d78e53111bd62895fbd02ba37f2bf"
+KERNEL_SHA256 = "a5e8e8c6b12ae46736bd4eb8d656d96845617d803a24f4f6456f59f73e3719c6"
 """sha256 of ``pfctl/kernel_jit.py``. numba's on-disk cache (``cache=True``) keys a
 compiled function by its own source file only, and the functions here carry the kernel
 compiled into them (:func:`pfctl.kernel_jit.rhs_y1` is inlined): after an edit of

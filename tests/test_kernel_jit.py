@@ -258,7 +258,7 @@ def test_the_segment_bisection_is_searchsorted(config_design, circle_spec_dict, 
 
 
 def _box_pattern_by_pattern(sc, fmax, Tm, GH, ce, free, signT, tc):
-    """The box solution as the compiled kernel had it before (one pattern at a time)."""
+    """The box solution as the compiled kernel had it first (every pattern scanned whole)."""
     n, P = fmax.size, ce.shape[1]
     w = [tc[j] / sc[kernel_jit._TM0 + j] for j in range(3)]
     best, kbest = np.inf, 0
@@ -282,9 +282,9 @@ def _box_pattern_by_pattern(sc, fmax, Tm, GH, ce, free, signT, tc):
     return tuple(sum(Tm[r, j] * f[j] for j in range(n)) for r in range(3)), np.array(f)
 
 
-def test_the_box_scan_is_the_pattern_by_pattern_scan(circle):
-    """_box scans the thrusters outer, the patterns inner (contiguous): the same pattern and
-    the same bits as one pattern at a time, and the allocator's box solution."""
+def test_the_box_scan_with_early_exit_is_the_full_scan(circle):
+    """_box stops a pattern's scan once it cannot be the best: the same pattern and the same
+    bits as scanning every pattern whole, and the allocator's box solution."""
     loop = circle[2]
     X = random_states(loop, np.random.default_rng(9))
     loop = _started(loop, X)
