@@ -478,7 +478,7 @@ def events_y1(sc, y1, X, g):
     g[3] = (sc[_LEN] - X[6] - 1e-6) if sc[_CLOSED] == 0.0 else 1.0
 
 
-@jit
+@jit_kernel
 def events_into(path, sc, X, g):
     """:func:`events_y1` of one state, its ``y1`` computed here."""
     events_y1(sc, _errors(path, sc, 0.0, X[0], X[1], X[2], X[6])[1], X, g)

@@ -25,6 +25,7 @@ from .kernel_jit import (
     events_into,
     events_y1,
     jit,
+    jit_kernel,
     pack,
     rhs_into,
     rhs_y1,
@@ -32,7 +33,7 @@ from .kernel_jit import (
     trivial_pack,
 )
 
-KERNEL_SHA256 = "a5e8e8c6b12ae46736bd4eb8d656d96845617d803a24f4f6456f59f73e3719c6"
+KERNEL_SHA256 = "946d84dfe5d8274dc3cb693d3417e739f49265872bbc9144211f5692b62863d0"
 """sha256 of ``pfctl/kernel_jit.py``. numba's on-disk cache (``cache=True``) keys a
 compiled function by its own source file only, and the functions here carry the kernel
 compiled into them (:func:`pfctl.kernel_jit.rhs_y1` is inlined): after an edit of
@@ -58,7 +59,7 @@ _P = np.array([
 and tracks only this file's source) as :mod:`pfctl.ode` has them (tested equal)."""
 
 
-@jit
+@jit_kernel
 def _dense_coeffs(K, Q):
     """The continuous extension's polynomial coefficients of one step into ``Q`` (4, n):
     ``Q[j, i] = sum_s _P[s, j] K[s, i]`` (summed over the stages in order), once per step
@@ -73,7 +74,7 @@ def _dense_coeffs(K, Q):
         Q[0, i], Q[1, i], Q[2, i], Q[3, i] = q0, q1, q2, q3
 
 
-@jit
+@jit_kernel
 def _dense_at(y0, h, Q, theta, out):
     """:func:`pfctl.ode._dense` at one ``theta`` into ``out``, from :func:`_dense_coeffs`."""
     for i in range(y0.size):
@@ -90,7 +91,7 @@ def _dense_into(y0, h, K, theta, out):
     _dense_at(y0, h, Q, theta, out)
 
 
-@jit
+@jit_kernel
 def _rms(x):
     acc = 0.0
     for i in range(x.size):
@@ -110,9 +111,14 @@ _E = np.array([71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 52
 """The Dormand-Prince 5(4) tableau of :mod:`pfctl.ode`."""
 
 
-@jit
+N_WORK = 19
+"""Rows of :func:`_row`'s work array (``(N_WORK, n)``): the state, the stages, the
+continuous extension's coefficients and the step's vectors."""
+
+
+@jit_kernel
 def _row(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y0, t_eval, rtol, atol,
-         max_steps, Y, info, tinfo):
+         max_steps, Y, info, tinfo, W, G):
     """One row of :func:`pfctl.ode.dopri5_rows` (the same steps, in the same order):
     samples into ``Y`` (n_out, 7); ``info = [k_out, status, event, nfev, nsteps, fail]``,
     ``tinfo = [t_hit, t_fail]``.
@@ -121,27 +127,25 @@ def _row(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y0, t_eval, rtol, at
     the events of an accepted step from the cross-track error its last stage computed at
     the new state (:func:`pfctl.kernel_jit.events_y1`), the continuous extension's
     coefficients formed once per step that has a sample or an event to locate, and the
-    step's samples found by a forward scan of ``t_eval`` (sorted) from the last one."""
+    step's samples found by a forward scan of ``t_eval`` (sorted) from the last one. No
+    reference counting and no allocation here (as the kernel, :func:`pfctl.kernel_jit.
+    jit_kernel`): the vectors are rows of the caller's work arrays ``W`` (N_WORK, n) and
+    ``G`` (3, 4)."""
     n = y0.size
     n_out = t_eval.size
     tf = t_eval[n_out - 1]
-    y = y0.copy()
+    y, f, tmp, yi, y_new, err, f1, f_new = W[0], W[1], W[2], W[3], W[4], W[5], W[6], W[7]
+    K, Q = W[8:15], W[15:19]
+    g_prev, g_new, gm = G[0], G[1], G[2]
+    for i in range(n):
+        y[i] = y0[i]
     k_out = 0
     while k_out < n_out and t_eval[k_out] <= 0.0:
-        Y[k_out] = y
+        for i in range(n):
+            Y[k_out, i] = y[i]
         k_out += 1
-    K = np.empty((7, n))
-    Q = np.empty((4, n))
-    f = np.empty(n)
-    tmp = np.empty(n)
-    yi = np.empty(n)
-    y_new = np.empty(n)
-    err = np.empty(n)
     rhs_y1(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y, f)
     nfev = 1
-    g_prev = np.empty(4)
-    g_new = np.empty(4)
-    gm = np.empty(4)
     events_into(path, sc, y, g_prev)
     for i in range(n):
         tmp[i] = atol + abs(y[i]) * rtol
@@ -154,7 +158,6 @@ def _row(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y0, t_eval, rtol, at
     h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
     for i in range(n):
         yi[i] = y[i] + h0 * f[i]
-    f1 = np.empty(n)
     rhs_y1(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, yi, f1)
     nfev += 1
     for i in range(n):
@@ -168,7 +171,6 @@ def _row(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, y0, t_eval, rtol, at
     t_hit, t_fail = 0.0, 0.0
     if t >= tf:
         status = DONE
-    f_new = np.empty(n)
     while status == RUNNING:
         if nsteps >= max_steps:
             status, fail, t_fail = FAILED, FAIL_STEPS, t
@@ -278,9 +280,11 @@ def _rows(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, rows, Y0, t_eval, rtol
     Y = np.full((N, t_eval.size, Y0.shape[1]), np.nan)
     info = np.zeros((N, 6), np.int64)
     tinfo = np.zeros((N, 2))
+    W = np.empty((N_WORK, Y0.shape[1]))
+    G = np.empty((3, 4))
     for j in range(N):
         _row(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, rows[j], Y0[j], t_eval, rtol,
-             atol, max_steps, Y[j], info[j], tinfo[j])
+             atol, max_steps, Y[j], info[j], tinfo[j], W, G)
     return Y, info, tinfo
 
 
