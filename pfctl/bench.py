@@ -36,6 +36,25 @@ def _median_time(fn, repeat=5):
     return statistics.median(times), out
 
 
+def _paired(fn_a, fn_b, repeat=5):
+    """Both sides of a ratio, run alternately ``a, b, a, b, ...`` (``repeat`` each), so a
+    change of the machine's load falls on both: ``((wall_a, cpu_a), (wall_b, cpu_b),
+    out_a, out_b)``, medians [s]. The CPU time is this thread's (``time.thread_time``:
+    both sides run on it), which a loaded machine does not inflate; wall medians favour
+    the shorter side there (a run of 0.5 ms often fits between two preemptions, one of
+    0.1 s never does)."""
+    runs = ([], []), ([], [])
+    outs = [None, None]
+    for _ in range(repeat):
+        for k, fn in enumerate((fn_a, fn_b)):
+            c0, t0 = time.thread_time(), time.perf_counter()
+            outs[k] = fn()
+            runs[k][0].append(time.perf_counter() - t0)
+            runs[k][1].append(time.thread_time() - c0)
+    (wa, ca), (wb, cb) = ((statistics.median(w), statistics.median(c)) for w, c in runs)
+    return (wa, ca), (wb, cb), outs[0], outs[1]
+
+
 def naive_euler(rhs, X0, t_final, rate=50.0, timed=False):
     """The naive baseline: fixed-step explicit Euler at ``rate`` Hz in a Python loop, the
     way common marine simulators (e.g. the Python port of Fossen's MSS) run a vessel:
@@ -97,13 +116,13 @@ def python_floor() -> float:
 
     x, y = 0.3, 0.7
     reps = 2000
-    t0 = time.perf_counter()
+    t0 = time.thread_time()
     for _ in range(reps):
         for _ in range(FLOOR_FLOPS // 8):   # 8 operations per line
             x = x * 0.999 + y * 0.001 - x * 1e-9 + 0.1 * y
         for _ in range(FLOOR_TRANSCENDENTAL // 2):
             y = sin(x) + cos(y)
-    return (time.perf_counter() - t0) / reps
+    return (time.thread_time() - t0) / reps
 
 
 def numpy_floor(rows: int = 125) -> float:
@@ -112,13 +131,13 @@ def numpy_floor(rows: int = 125) -> float:
     x = np.random.default_rng(1).random(rows)
     y = x.copy()
     reps = 50
-    t0 = time.perf_counter()
+    t0 = time.thread_time()
     for _ in range(reps):
         for _ in range(FLOOR_FLOPS // 2):
             x = x * 0.999 + y
         for _ in range(FLOOR_TRANSCENDENTAL):
             y = np.sin(x)
-    return (time.perf_counter() - t0) / reps / rows
+    return (time.thread_time() - t0) / reps / rows
 
 
 def _timed(rhs):
@@ -244,37 +263,37 @@ def _compiled_figures(loop, spec, X0, tf, rate, t_naive, t_naive_k, X, vs):
     rates = np.empty_like(states)
     kernel_jit.rhs_many(*args, row, states, rates)
     t_load = time.perf_counter() - t_load
-    t_c, r = _median_time(run)
-    t_e, _ = _median_time(lambda: ode_jit.euler(loop, X0, tf, rate))
-    passes = 20
-    t_k, _ = _median_time(lambda: [kernel_jit.rhs_many(*args, row, states, rates)
-                                   for _ in range(passes)])
-    kernel_alone = t_k / passes / len(states)
 
     def compiled_rhs(t, X):  # the compiled rhs called from Python, one state per call
         out = np.empty(X.size)
         kernel_jit.rhs_into(*args, row, X, out)
         return out
 
-    t_pc, _ = _median_time(lambda: naive_euler(compiled_rhs, X0, tf, rate))
+    (t_pc, c_pc), (t_c, c_c), _, r = _paired(
+        lambda: naive_euler(compiled_rhs, X0, tf, rate), run)
+    (t_e, c_e), _, _, _ = _paired(lambda: ode_jit.euler(loop, X0, tf, rate), lambda: None)
+    passes = 20
+    (_, c_k), _, _, _ = _paired(lambda: [kernel_jit.rhs_many(*args, row, states, rates)
+                                         for _ in range(passes)], lambda: None)
+    kernel_alone = c_k / passes / len(states)
     dX = float(np.max(np.abs(r.y[-1] - X[-1])))
     print(f"compiled pfctl's DOPRI5 loop and kernel compiled (numba, what sweeps use; "
           f"loading it took {t_load:.2f} s in this process): {1e3 * t_c:.3f} ms wall "
-          f"({vs(t_c)}; {r.nfev} rhs evaluations, {1e9 * t_c / r.nfev:.0f} ns each with "
-          f"the integrator and the Python entry; last state within {dX:.1e} of the "
-          "scalar run)")
+          f"({vs(t_c)}), {1e3 * c_c:.3f} ms CPU; {r.nfev} rhs evaluations, "
+          f"{1e9 * c_c / r.nfev:.0f} ns CPU each with the integrator and the Python entry; "
+          f"last state within {dX:.1e} of the scalar run")
     print(f"ratio   naive Euler on pfctl's scalar kernel / compiled pfctl: {t_naive_k:.3f} s "
-          f"/ {1e3 * t_c:.3f} ms = {t_naive_k / t_c:.0f}x; on the reference rhs: "
+          f"/ {1e3 * t_c:.3f} ms = {t_naive_k / t_c:.0f}x wall; on the reference rhs: "
           f"{t_naive / t_c:.0f}x (not the same rhs on both sides)")
     print(f"ratio   FAIR, compiled: the same compiled rhs on both sides, naive Euler's loop in "
-          f"Python: {t_pc:.3f} s ({vs(t_pc)}) / {1e3 * t_c:.3f} ms ({vs(t_c)}) = "
-          f"{t_pc / t_c:.0f}x (medians of {REPEAT} each; the naive side's "
-          f"{1e6 * t_pc / round(tf * rate):.2f} us a step is mostly the call of the compiled "
-          f"rhs from Python)")
+          f"Python: CPU {c_pc:.4f} s / {1e3 * c_c:.3f} ms = {c_pc / c_c:.0f}x (wall "
+          f"{t_pc:.4f} s, {vs(t_pc)} / {1e3 * t_c:.3f} ms = {t_pc / t_c:.0f}x; {REPEAT} "
+          f"runs each, alternating, medians; the naive side's {1e6 * c_pc / round(tf * rate):.2f}"
+          " us a step is mostly the call of the compiled rhs from Python)")
     print(f"ratio   naive Euler compiled too (its loop and the compiled kernel, log "
-          f"preallocated) / compiled pfctl: {1e3 * t_e:.2f} ms / {1e3 * t_c:.3f} ms = "
-          f"{t_e / t_c:.1f}x (the integration strategy alone, both compiled)")
-    return t_c / r.nfev, kernel_alone
+          f"preallocated) / compiled pfctl: CPU {1e3 * c_e:.2f} ms / {1e3 * c_c:.3f} ms = "
+          f"{c_e / c_c:.1f}x (the integration strategy alone, both compiled)")
+    return c_c / r.nfev, kernel_alone
 
 
 def main() -> None:
@@ -301,14 +320,14 @@ def main() -> None:
     tf = spec.simulation.t_final
     rate = 50.0
     n_naive = int(round(tf * rate))
-    t_sim, res = _median_time(lambda: integrate(loop, spec))
+    i0 = spec.simulation.initial
+    X0 = loop.initial_state(np.array([i0.x, i0.y, i0.psi]), np.array([i0.u, i0.v, i0.r]))
+    (t_naive_k, c_naive_k), (t_sim, c_sim), _, res = _paired(
+        lambda: naive_euler(kernel, X0, tf, rate), lambda: integrate(loop, spec))
     _, X, status, _, stats = res
     nfev = stats.nfev
     t_sim_ref, _ = _median_time(lambda: integrate(loop, spec, rhs=loop.rhs))
-    i0 = spec.simulation.initial
-    X0 = loop.initial_state(np.array([i0.x, i0.y, i0.psi]), np.array([i0.u, i0.v, i0.r]))
     t_naive, (Xn, _, _) = _median_time(lambda: naive_euler(loop.rhs, X0, tf, rate))
-    t_naive_k, _ = _median_time(lambda: naive_euler(kernel, X0, tf, rate))
     runs = []
     for _ in range(REPEAT):  # instrumented naive runs (breakdown only), median by wall time
         t0 = time.perf_counter()
@@ -333,8 +352,9 @@ def main() -> None:
     print(f"ratio   naive / pfctl, each with its usual rhs (NOT the same rhs): "
           f"{t_naive / t_sim:.1f}x")
     print(f"ratio   FAIR: naive Euler with pfctl's kernel / pfctl with its kernel "
-          f"(same rhs, same repeats, medians of {REPEAT}): {t_naive_k:.3f} s / "
-          f"{t_sim:.4f} s = {t_naive_k / t_sim:.1f}x")
+          f"(same rhs, {REPEAT} runs each, alternating, medians): CPU {c_naive_k:.3f} s / "
+          f"{c_sim:.4f} s = {c_naive_k / c_sim:.1f}x (wall {t_naive_k:.3f} s / "
+          f"{t_sim:.4f} s = {t_naive_k / t_sim:.1f}x)")
     print("  where it comes from:")
     print(f"    rhs evaluations           {n_naive} / {nfev} = {n_naive / nfev:.1f}x fewer "
           "(error-controlled DOPRI5 steps of 6 evaluations instead of Euler at 50 Hz)")
@@ -360,13 +380,13 @@ def main() -> None:
 
     fl_py, fl_np = python_floor(), numpy_floor()
     print(f"floor   one rhs evaluation is ~{FLOOR_FLOPS} flops + {FLOOR_TRANSCENDENTAL} "
-          f"transcendental calls: a tight pure-Python loop of that arithmetic takes "
+          f"transcendental calls (CPU): a tight pure-Python loop of that arithmetic takes "
           f"{1e6 * fl_py:.1f} us, numpy over 125 rows {1e6 * fl_np:.2f} us per row")
     print(f"        scalar kernel {1e6 * c_ker:.1f} us per evaluation = "
           f"{c_ker / fl_py:.2f}x the Python floor; reference rhs {1e6 * c_ref:.1f} us = "
           f"{c_ref / fl_py:.1f}x")
     if compiled is not None:
-        print(f"        compiled kernel alone (on the run's {len(X)} samples) "
+        print(f"        compiled kernel alone (on the run's {len(X)} samples, CPU) "
               f"{1e9 * compiled_alone:.0f} ns per evaluation = {compiled_alone / fl_py:.3f}x "
               f"the Python floor, {compiled_alone / fl_np:.2f}x the numpy-per-row floor; in "
               f"pfctl's compiled DOPRI5 loop (integrator and Python entry included) "

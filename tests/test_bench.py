@@ -66,3 +66,13 @@ def test_floors_and_baseline_are_measured():
 
     assert baseline_loop() > 0 and python_floor() > 0 and numpy_floor(rows=8) > 0
 
+
+
+def test_the_two_sides_of_a_ratio_run_alternately():
+    from pfctl.bench import _paired
+
+    calls = []
+    (wa, ca), (wb, cb), out_a, out_b = _paired(lambda: calls.append("a") or 1,
+                                               lambda: calls.append("b") or 2, repeat=3)
+    assert calls == ["a", "b"] * 3 and (out_a, out_b) == (1, 2)
+    assert min(wa, ca, wb, cb) >= 0
