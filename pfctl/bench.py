@@ -307,7 +307,7 @@ def main() -> None:
           f"{REPEAT}); 'x base' below = figure / this")
 
     def vs(t):
-        return f"{t / base:.3f} x base"
+        return f"{t / base:.3g} x base"
 
     spec, _ = load_spec(CIRCLE)
     t_design, d = _median_time(lambda: synthesize(spec))
