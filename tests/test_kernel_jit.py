@@ -196,6 +196,26 @@ def test_warm_loads_without_error():
     assert kernel_jit.available()
 
 
+def test_the_warm_up_has_the_signature_of_real_calls(config_design, circle_spec_dict,
+                                                      make_spec):
+    """The sweep's workers load the compiled engine by ode_jit.warm (trivial_pack): a real
+    call, with and without an allocator (read-only active-set maps), must find that
+    signature, not compile another one in a worker's first chunk."""
+    ode_jit.warm()
+    design = config_design("paper_circle")[1]
+    specs = _mc_specs(circle_spec_dict, make_spec, 2)
+    _runs(specs, design, True)
+    d = _spec_variant(copy.deepcopy(circle_spec_dict), "truth_current")
+    d["simulation"]["t_final"] = 5.0
+    plain = make_spec(d)
+    loop = loop_rows([plain], design)
+    assert loop.allocator is not None
+    no_alloc = dataclasses.replace(loop, allocator=None)
+    X0 = no_alloc.initial_state(np.array([[-660.0, 0.0, 0.0]]), np.array([[2.0, 0.0, 0.0]]))
+    ode_jit.dopri5_rows(no_alloc.started(X0), X0, np.linspace(0, 5, 6), 1e3, 1e3)
+    assert len(ode_jit._rows.signatures) == 1, ode_jit._rows.signatures
+
+
 def test_the_integrators_cache_follows_the_kernels_source():
     """numba's cache keys ode_jit's functions by ode_jit.py alone, and they carry the kernel
     compiled into them: ode_jit.py records kernel_jit.py's hash, so that an edit of the
