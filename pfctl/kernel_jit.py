@@ -26,6 +26,13 @@ with ``compiled=True``, and the sweep's warm workers load it once,
 :func:`pfctl.ode_jit.warm`).
 ``tests/test_kernel_jit.py`` checks the compiled rhs against :func:`pfctl.kernel.make_rhs`
 and whole runs against the batched reference.
+
+Cost (``make bench``): ~170 ns an evaluation, in the same expressions as the scalar kernel
+(no ``fastmath``: the same bits as before the lean rewrite). What it took: no temporary
+arrays, packed constants read by index, the rhs inlined into the integrator, and no
+reference counting in the kernel's functions (:func:`jit_kernel`), which was half the
+cost. An edit here must update :data:`pfctl.ode_jit.KERNEL_SHA256` (numba's cache does not
+see that the integrator carries this kernel; a test says so).
 """
 
 from __future__ import annotations
