@@ -37,16 +37,20 @@ def _median_time(fn, repeat=5):
 
 
 def _paired(fn_a, fn_b, repeat=5):
-    """Both sides of a ratio, run alternately ``a, b, a, b, ...`` (``repeat`` each), so a
-    change of the machine's load falls on both: ``((wall_a, cpu_a), (wall_b, cpu_b),
-    out_a, out_b)``, medians [s]. The CPU time is this thread's (``time.thread_time``:
-    both sides run on it), which a loaded machine does not inflate; wall medians favour
-    the shorter side there (a run of 0.5 ms often fits between two preemptions, one of
-    0.1 s never does)."""
+    """Both sides of a ratio, run alternately (``repeat`` timed runs each), so a change of
+    the machine's load falls on both: ``((wall_a, cpu_a), (wall_b, cpu_b), out_a,
+    out_b)``, medians [s]. Each timed run follows an untimed run of the same side, so both
+    are timed warm: right after the other side, the first run of a short side pays for the
+    caches and branch predictors the other left cold (the compiled engine's 0.4 ms run
+    took 0.8 ms after the naive loop), which the long side amortizes. The CPU time is this
+    thread's (``time.thread_time``: both sides run on it), which a loaded machine does not
+    inflate; wall medians favour the shorter side there (a run of 0.5 ms often fits
+    between two preemptions, one of 0.1 s never does)."""
     runs = ([], []), ([], [])
     outs = [None, None]
     for _ in range(repeat):
         for k, fn in enumerate((fn_a, fn_b)):
+            fn()
             c0, t0 = time.thread_time(), time.perf_counter()
             outs[k] = fn()
             runs[k][0].append(time.perf_counter() - t0)
@@ -288,8 +292,9 @@ def _compiled_figures(loop, spec, X0, tf, rate, t_naive, t_naive_k, X, vs):
     print(f"ratio   FAIR, compiled: the same compiled rhs on both sides, naive Euler's loop in "
           f"Python: CPU {c_pc:.4f} s / {1e3 * c_c:.3f} ms = {c_pc / c_c:.0f}x (wall "
           f"{t_pc:.4f} s, {vs(t_pc)} / {1e3 * t_c:.3f} ms = {t_pc / t_c:.0f}x; {REPEAT} "
-          f"runs each, alternating, medians; the naive side's {1e6 * c_pc / round(tf * rate):.2f}"
-          " us a step is mostly the call of the compiled rhs from Python)")
+          f"warm runs each, alternating, medians; the naive side's "
+          f"{1e6 * c_pc / round(tf * rate):.2f} us a step is mostly the call of the "
+          "compiled rhs from Python)")
     print(f"ratio   naive Euler compiled too (its loop and the compiled kernel, log "
           f"preallocated) / compiled pfctl: CPU {1e3 * c_e:.2f} ms / {1e3 * c_c:.3f} ms = "
           f"{c_e / c_c:.1f}x (the integration strategy alone, both compiled)")
@@ -352,7 +357,7 @@ def main() -> None:
     print(f"ratio   naive / pfctl, each with its usual rhs (NOT the same rhs): "
           f"{t_naive / t_sim:.1f}x")
     print(f"ratio   FAIR: naive Euler with pfctl's kernel / pfctl with its kernel "
-          f"(same rhs, {REPEAT} runs each, alternating, medians): CPU {c_naive_k:.3f} s / "
+          f"(same rhs, {REPEAT} warm runs each, alternating, medians): CPU {c_naive_k:.3f} s / "
           f"{c_sim:.4f} s = {c_naive_k / c_sim:.1f}x (wall {t_naive_k:.3f} s / "
           f"{t_sim:.4f} s = {t_naive_k / t_sim:.1f}x)")
     print("  where it comes from:")

@@ -74,5 +74,5 @@ def test_the_two_sides_of_a_ratio_run_alternately():
     calls = []
     (wa, ca), (wb, cb), out_a, out_b = _paired(lambda: calls.append("a") or 1,
                                                lambda: calls.append("b") or 2, repeat=3)
-    assert calls == ["a", "b"] * 3 and (out_a, out_b) == (1, 2)
+    assert calls == ["a", "a", "b", "b"] * 3 and (out_a, out_b) == (1, 2)
     assert min(wa, ca, wb, cb) >= 0
