@@ -53,12 +53,15 @@ function is vectorized over leading axes. No I/O.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .guidance import path_errors, ssa
-from .spec import BaselineSpec
 from .vessel import Vessel
+
+if TYPE_CHECKING:  # annotations only: no pydantic on the simulate path
+    from .spec import BaselineSpec
 
 N_STATES = 3
 """Number of controller states ``xi``."""

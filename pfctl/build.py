@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,8 +26,10 @@ from . import vessel as vessel_mod
 from .errors import SpecError
 from .guidance import KinematicLaw
 from .paths import Path
-from .spec import PathSpec, Spec
 from .vessel import Vessel
+
+if TYPE_CHECKING:  # annotations only: no pydantic on the simulate path
+    from .spec import PathSpec, Spec
 
 PD_TOL = 1e-12
 """Smallest eigenvalue of a max-normalized inertia matrix still counted as positive [-]."""

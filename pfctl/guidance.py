@@ -19,13 +19,16 @@ Every function takes plain numbers, numpy arrays or :class:`pfctl.ad.Dual` numbe
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import ad
 from .gnc import R as rotation  # noqa: F401 - re-exported (Fossen's vocabulary)
 from .gnc import ssa
-from .spec import GuidanceSpec
+
+if TYPE_CHECKING:  # annotations only: no pydantic on the simulate path
+    from .spec import GuidanceSpec
 
 
 def path_errors(eta, s, path, k0=None):

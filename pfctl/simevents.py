@@ -7,14 +7,17 @@ path errors); a non-finite state is evaluated by the array expressions, which gi
 from __future__ import annotations
 
 from math import isfinite
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .closedloop import IX_NU, IX_S, ClosedLoop
 from .guidance import path_errors
 from .kernel import make_path_errors
-from .spec import Spec
 from .trajectory import EVENT_NAMES
+
+if TYPE_CHECKING:  # annotations only: no pydantic on the simulate path
+    from .spec import Spec
 
 
 def events(loop: ClosedLoop, spec: Spec):

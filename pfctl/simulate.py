@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 import time
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -28,7 +28,6 @@ from .guidance import KinematicLaw
 from .kernel import covers, make_rhs
 from .ode import dopri5, dopri5_fast, dopri5_rows
 from .simevents import budget_event, events, events_lists, limits_at_start  # noqa: F401
-from .spec import Spec
 from .trajectory import (  # noqa: F401
     EVENT_NAMES,
     SIGNALS,
@@ -39,6 +38,9 @@ from .trajectory import (  # noqa: F401
     event_outcome,
     record,
 )
+
+if TYPE_CHECKING:  # annotations only: no pydantic on the simulate path
+    from .spec import Spec
 
 BATCHED_METHODS = ("DOPRI5", "RK45")
 """Methods :func:`simulate_many` integrates in batches (by the scheme of

@@ -14,11 +14,14 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .gnc import coriolis
-from .spec import VesselSpec
+
+if TYPE_CHECKING:  # annotations only: no pydantic on the simulate path
+    from .spec import VesselSpec
 
 G = 9.81
 """Gravity [m/s^2] (MSS uses 9.81)."""

@@ -124,14 +124,16 @@ def design_summary(d, target) -> dict:
     }
 
 
-def load_run_design(run_dir: Path, validate: bool = False):
+def load_run_design(run_dir: Path, validate: bool = False, plain: bool = False):
     """Read ``design.h5`` and its embedded spec; check they belong together.
 
     The spec is the stored validated form (:mod:`pfctl.specstore`, a cache of the text's
     validation) with the model checks that depend on the rest of pfctl's code run again
     (:func:`pfctl.build.check_model`: thrust capacity, start, path), or, where the stored
     form is absent, stale or unreadable, or ``validate`` is set (``pfctl verify``, which
-    takes nothing on trust), the embedded text validated as ``pfctl design`` did."""
+    takes nothing on trust), the embedded text validated as ``pfctl design`` did.
+    ``plain``: the stored form as :class:`pfctl.specstore.Record` objects, without
+    importing pydantic (``pfctl simulate``; a validated text is pydantic's models)."""
     from . import specstore
     from .build import build, check_model
 
@@ -141,7 +143,7 @@ def load_run_design(run_dir: Path, validate: bool = False):
     spec = None
     if not validate:
         try:  # the spec design validated, stored with its text (pfctl.specstore)
-            spec = specstore.loads(stored, text)
+            spec = specstore.loads(stored, text, plain=plain)
             check_model(spec, source)
         except InputError:  # the stored spec fails today's model checks: as the text would
             raise
@@ -186,7 +188,7 @@ def run_simulation(target=None, plot=True) -> dict:
     from .simulate import simulate
 
     run = resolve_run(target)
-    spec, d, text = load_run_design(run)
+    spec, d, text = load_run_design(run, plain=True)
     t0 = time.perf_counter()
     traj = simulate(spec, d)
     wall = time.perf_counter() - t0

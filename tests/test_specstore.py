@@ -1,6 +1,7 @@
 """pfctl.specstore: the validated spec stored in design.h5 reads back as the same spec, and
 is used only when it belongs to its text and to this code (else the text is validated)."""
 
+import json
 from pathlib import Path
 
 import h5py
@@ -26,6 +27,47 @@ def test_round_trip_is_the_validated_spec(name):
     assert type(back.path) is type(sp.path)
 
 
+@pytest.mark.parametrize("name", CONFIGS)
+def test_plain_records_hold_the_same_values(name):
+    """``loads(..., plain=True)``: the same fields and values as the pydantic models (what
+    ``pfctl simulate`` reads), without pydantic; model_copy and model_dump as pydantic's."""
+    sp, text = load_spec(ROOT / "configs" / name)
+    stored = specstore.dumps(sp, text)
+    rec = specstore.loads(stored, text, plain=True)
+    assert isinstance(rec, specstore.Record) and type(rec).__name__ == "Spec"
+    assert rec.model_dump() == sp.model_dump()
+    assert rec.model_dump(mode="json") == sp.model_dump(mode="json")
+    assert rec.model_dump(exclude_unset=True) == sp.model_dump(exclude_unset=True)
+    assert json.loads(rec.path.model_dump_json()) == json.loads(sp.path.model_dump_json())
+    assert type(rec.path).__name__ == type(sp.path).__name__
+    assert rec == specstore.loads(stored, text, plain=True) and rec != sp
+    assert hash(rec) == hash(specstore.loads(stored, text, plain=True))
+    upd = {"uncertainty": (), "tau_max": None}
+    assert (rec.vessel.model_copy(update=upd).model_dump()
+            == sp.vessel.model_copy(update=upd).model_dump())
+    assert (rec.vessel.model_copy(update=upd).model_fields_set
+            == sp.vessel.model_copy(update=upd).model_fields_set)
+    with pytest.raises(TypeError):
+        rec.path.type = "straight"
+    with pytest.raises(AttributeError):
+        rec.path.no_such_field  # noqa: B018
+    reserved = set(dir(specstore.Record))
+    assert not any(set(c.model_fields) & reserved for c in specstore.models().values())
+
+
+def test_plain_read_builds_the_same_model(tmp_path):
+    """The model built from the records is the model built from the validated spec."""
+    from pfctl.build import build, check_model
+
+    sp, text = load_spec(ROOT / "configs" / "uncertain_inertia.yaml")
+    rec = specstore.loads(specstore.dumps(sp, text), text, plain=True)
+    check_model(rec)
+    a, b = build(sp), build(rec)
+    np.testing.assert_array_equal(a.vessel.M, b.vessel.M)
+    np.testing.assert_array_equal(a.vessel.tau_max, b.vessel.tau_max)
+    assert a.path.length == b.path.length and a.guidance == b.guidance
+
+
 def test_stale_or_damaged_forms_are_refused(monkeypatch):
     sp, text = load_spec(ROOT / "configs" / "paper_circle.yaml")
     s = specstore.dumps(sp, text)
@@ -35,6 +77,12 @@ def test_stale_or_damaged_forms_are_refused(monkeypatch):
                           (s.replace('"radius"', '"radios"'), text)):
         with pytest.raises(specstore.StaleSpec):
             specstore.loads(stored, other)
+    for stored, other in ((s, text + "\n# edited"), (s[:-5], text), (None, text),
+                          (s[len(specstore.PREFIX):], text),
+                          (s.replace('"m":"CirclePath"', '"m":"os.system"'), text),
+                          (s.replace('"m":"Spec"', '"m":"Specs"'), text)):
+        with pytest.raises(specstore.StaleSpec):
+            specstore.loads(stored, other, plain=True)
     monkeypatch.setattr(specstore, "_FINGERPRINT", ["other code"])
     with pytest.raises(specstore.StaleSpec, match="version"):
         specstore.loads(s, text)
