@@ -1,21 +1,23 @@
 """The ``pfctl`` command line: a few lines around one workflow call per command.
 
 Heavy modules (numpy, scipy, picos, h5py, matplotlib) are imported inside the commands so
-that ``pfctl --help`` stays fast. Exit codes: 0 ok, 1 verification failed, 2 bad input,
-3 infeasible design or numerical failure.
+that ``pfctl --help`` stays fast. The bodies of ``design``, ``simulate`` and ``verify`` and
+the error handling are in :mod:`pfctl.commands` (typer-free), which the console script
+(:func:`pfctl.entry.main`) calls directly for the common command lines; everything else
+(help, completion, any other form) goes through this typer app. Exit codes: 0 ok, 1
+verification failed, 2 bad input, 3 infeasible design or numerical failure.
 """
 
 from __future__ import annotations
 
-import json
-import traceback
 from pathlib import Path
 from typing import Optional
 
 import typer
 
-from . import __version__
-from .errors import EXIT_NUMERICAL, EXIT_VERIFY_FAILED, PfctlError
+from . import __version__, commands
+from .commands import BLAS_THREAD_VARIABLES  # noqa: F401 - re-exported
+from .commands import STATE as _state  # the same dict
 
 app = typer.Typer(
     add_completion=False, no_args_is_help=True, rich_markup_mode=None,
@@ -23,11 +25,6 @@ app = typer.Typer(
          "(Kaminer, Yakimenko, Pascoal, IFAC 2005), as printed and corrected.\n\n"
          "Example: pfctl design configs/paper_circle.yaml && pfctl simulate && pfctl verify",
 )
-
-_state = {"debug": False, "quiet": False, "verbose": False}
-
-BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-"""Set to 1 before numpy loads unless already set (see :func:`main`)."""
 
 
 def _version(value: bool):
@@ -44,102 +41,23 @@ def main_options(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print errors only."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Print more detail."),
 ):
-    _state.update(debug=debug, quiet=quiet, verbose=verbose)
+    commands.STATE.update(debug=debug, quiet=quiet, verbose=verbose)
 
 
-def _say(text: str):
-    if not _state["quiet"]:
-        typer.echo(text)
-
-
-class _Warnings:
-    """Collects numerical warnings (numpy, scipy) of a command instead of printing them:
-    one count per distinct message, at most :attr:`LIMIT` messages kept (issue 17, D10).
-    They become part of the one error line, or a note under ``--verbose``."""
-
-    LIMIT = 5
-
-    def __init__(self):
-        self.counts: dict[str, int] = {}
-
-    def __call__(self, message, category, filename, lineno, file=None, line=None):
-        text = f"{category.__name__}: {str(message).splitlines()[0] if str(message) else ''}"
-        if text in self.counts or len(self.counts) < self.LIMIT:
-            self.counts[text] = self.counts.get(text, 0) + 1
-
-    def summary(self) -> str:
-        return "; ".join(f"{k}" + (f" (x{n})" if n > 1 else "")
-                         for k, n in self.counts.items())
+def _call(fn, *args):
+    """``fn(*args)`` with :class:`pfctl.commands.Exit` as ``typer.Exit``."""
+    try:
+        return fn(*args)
+    except commands.Exit as exc:
+        raise typer.Exit(exc.exit_code) from None
 
 
 def _run(fn):
-    """Run a workflow; turn every error into one line on stderr and its exit code.
-
-    Numerical warnings are collected, not printed: an error line names them as its
-    diagnosis (``numerical warnings: ...``), ``--verbose`` prints them after a success.
-    A full disk and exhausted memory are one line and exit 3; nothing half-written stays
-    (every output is written atomically).
-    """
-    import warnings
-
-    caught = _Warnings()
-    with warnings.catch_warnings():
-        warnings.simplefilter("always")
-        warnings.showwarning = caught
-        out = _run_inner(fn, caught)  # catch_warnings restores showwarning
-    if caught.counts and _state["verbose"]:
-        typer.echo(f"pfctl: note: numerical warnings: {caught.summary()}", err=True)
-    return out
+    """:func:`pfctl.commands.run` (one error line, its exit code as ``typer.Exit``)."""
+    return _call(commands.run, fn)
 
 
-def _fail(exc, code: int, text: str, caught):
-    if _state["debug"]:
-        traceback.print_exc()
-    if caught.counts:
-        text += f" (numerical warnings: {caught.summary()})"
-    typer.echo(f"pfctl: error: {text}", err=True)
-    raise typer.Exit(code) from None
-
-
-def _run_inner(fn, caught):
-    from .errors import EXIT_NUMERICAL as NUM
-
-    try:
-        return fn()
-    except PfctlError as exc:
-        _fail(exc, exc.exit_code, str(exc), caught)
-    except MemoryError:
-        _fail(None, NUM, "out of memory; nothing was written (the spec asks for more than "
-                         "this machine has: lower its sizes, see docs/spec.md)", caught)
-    except ArithmeticError as exc:  # OverflowError, ZeroDivisionError, FloatingPointError
-        _fail(exc, NUM, f"numerical failure ({type(exc).__name__}: "
-                        f"{str(exc).splitlines()[0] if str(exc) else ''}); nothing was "
-                        "written: the spec's numbers are too extreme for float64", caught)
-    except OSError as exc:
-        from .io.hdf5 import is_disk_full
-
-        if is_disk_full(exc):
-            _fail(exc, NUM, "the disk is full; nothing was written (free some space and "
-                            "run again)", caught)
-        raise
-    except KeyboardInterrupt:
-        typer.echo("pfctl: interrupted; finished outputs are intact", err=True)
-        raise typer.Exit(130) from None
-    except typer.Exit:
-        raise
-    except Exception as exc:  # an unexpected failure: still one line, exit 3
-        if _state["debug"]:
-            traceback.print_exc()
-        msg = str(exc).splitlines()[0] if str(exc) else ""
-        typer.echo(f"pfctl: internal error: {type(exc).__name__}: {msg} "
-                   "(rerun with --debug for the traceback)", err=True)
-        raise typer.Exit(EXIT_NUMERICAL) from None
-
-
-def _fmt(v):
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return str(v)
+_say = commands.say
 
 
 @app.command()
@@ -153,23 +71,7 @@ def design(
 
     Example: pfctl design configs/paper_circle.yaml --out results/circle
     """
-    from . import workflows
-
-    summary = _run(lambda: workflows.run_design(config, out))
-    if as_json:
-        typer.echo(json.dumps(summary, indent=2))
-        return
-    keys = ["file", "objective", "lmi_form", "alpha", "input_bound", "margin_c2", "margin_c3",
-            "b1", "b2", "b3", "mu", "region", "kz_mode", "K_norm_max", "P_condition", "solver",
-            "status", "solves", "solve_time"]
-    _say("design: certified (rechecked in SI)")
-    for k in keys:
-        _say(f"  {k:<12} {_fmt(summary[k])}")
-    if _state["verbose"]:
-        for v, a in zip(summary["vertices"], summary["decay_per_vertex"]):
-            _say(f"  vertex {v}: certified decay {a:.6g} 1/s")
-        for k, v in summary.get("sampled", {}).items():  # sampled-data certificate [s, -]
-            _say(f"  sampled {k:<28} {_fmt(v)}")
+    _call(commands.design, config, out, as_json)
 
 
 @app.command()
@@ -184,19 +86,7 @@ def simulate(
 
     Example: pfctl simulate results/paper_circle --no-plot
     """
-    from . import workflows
-
-    summary = _run(lambda: workflows.run_simulation(target, plot=not no_plot))
-    if as_json:
-        typer.echo(json.dumps(summary, indent=2))
-        return
-    _say(f"simulate: {summary['status']} ({summary['message']})")
-    for k in ("run", "law", "plant", "t_end", "final_abs_y1", "max_abs_y1",
-              "peak_force_over_capacity", "saturated_fraction", "method", "rhs_evaluations",
-              "wall_time"):
-        _say(f"  {k:<26} {_fmt(summary[k])}")
-    for f in summary["files"]:
-        _say(f"  wrote {f}")
+    _call(commands.simulate, target, no_plot, as_json)
 
 
 @app.command()
@@ -214,17 +104,7 @@ def verify(
     Exit 0 only if every check passes; 1 if any is bounded or fails; 2 for bad input.
     Example: pfctl verify results/paper_circle, or pfctl verify configs/paper_circle.yaml
     """
-    from . import workflows
-    from .verify import table
-
-    checks, report = _run(lambda: workflows.run_verify(target, junit))
-    if as_json:
-        typer.echo(json.dumps(report, indent=2, default=float))
-    else:
-        _say(table(checks))
-        _say(f"overall: {report['overall']}  (wrote {report['run']}/verify.json)")
-    if report["overall"] != "pass":  # a Status, which compares equal to its string
-        raise typer.Exit(EXIT_VERIFY_FAILED)
+    _call(commands.verify, target, as_json, junit)
 
 
 @app.command()
@@ -386,13 +266,8 @@ def sweep(
 
 
 def main():
-    """Console-script entry point.
-
-    BLAS runs single-threaded unless the environment says otherwise: pfctl's matrices are
-    3x3 to a few dozen rows, where threads only contend, and starting OpenBLAS's thread
-    pool is half of numpy's import time (~50 ms of ~110 ms on two cores). Set before numpy
-    loads (every command imports it lazily).
-    """
+    """The typer app with BLAS single-threaded (:func:`pfctl.entry.main`, the console
+    script, calls it for every command line it does not run itself)."""
     import os
 
     for var in BLAS_THREAD_VARIABLES:

@@ -1,0 +1,137 @@
+"""pfctl.entry: the console script runs the common command lines without typer, with the
+meaning typer gives them, and leaves every other line to typer."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import typer
+
+from pfctl import entry
+from pfctl.cli import app
+
+from conftest import CIRCLE
+
+
+def _protected(ctx):
+    """The command name and what follows it, as the group keeps them (click's name)."""
+    for name in ("_protected_args", "protected_args"):
+        got = getattr(ctx, name, None)
+        if got:
+            return list(got)
+    return []
+
+
+def typer_reading(argv):
+    """``(command, parameters, global flags)`` as typer's own parser reads ``argv``
+    (the app's click group; nothing is run), or the exit code of its refusal."""
+    group = typer.main.get_command(app)
+    try:
+        ctx = group.make_context("pfctl", list(argv))
+        name, cmd, rest = group.resolve_command(ctx, [*_protected(ctx), *ctx.args])
+        sub = cmd.make_context(name, rest, parent=ctx)
+    except typer.Exit as exc:
+        return exc.exit_code
+    except Exception as exc:  # click's usage errors
+        return getattr(exc, "exit_code", "error")
+    flags = {k: v for k, v in ctx.params.items() if k != "version"}
+    return name, dict(sub.params), flags
+
+
+HANDLED = [
+    ["simulate", "results/paper_circle", "--no-plot"],
+    ["simulate"],
+    ["simulate", "--no-plot", "run dir with spaces", "--json"],
+    ["-q", "simulate", "results/x"],
+    ["--debug", "--verbose", "-v", "simulate", "--json", "r"],
+    ["design", "configs/paper_circle.yaml"],
+    ["design", "c.yaml", "--out", "o", "--json"],
+    ["design", "-o", "out dir", "c.yaml"],
+    ["--quiet", "design", "--json", "c.yml", "-o", "x/y"],
+    ["verify"],
+    ["verify", "results/r", "--junit", "j.xml", "--json"],
+    ["verify", "--junit", "j.xml"],
+    ["simulate", "café/ü"],
+]
+
+
+@pytest.mark.parametrize("argv", HANDLED, ids=" ".join)
+def test_handled_lines_read_as_typer_reads_them(argv):
+    mine = entry.parse(argv)
+    assert mine is not None, argv
+    assert mine == typer_reading(argv)
+    name, params, _ = mine
+    assert all(isinstance(v, (bool, Path)) or v is None for v in params.values())
+
+
+LEFT_TO_TYPER = [
+    [], ["--help"], ["--version"], ["simulate", "--help"], ["design", "--help"],
+    ["design"],  # missing argument: typer's usage error
+    ["simulate", "a", "b"],  # a second argument
+    ["simulate", "--no-plot", "--no-plot"],  # repeated
+    ["design", "c.yaml", "--out"],  # an option without its value
+    ["design", "c.yaml", "--out=o"], ["design", "c.yaml", "-oo"],
+    ["design", "c.yaml", "--out", "-x"],
+    ["simulate", "--", "r"], ["simulate", "-"], ["simulate", ""], ["simulate", "-1"],
+    ["simulate", "--quiet", "r"],  # a global flag after the command: typer's error
+    ["-qv", "simulate"], ["--debug=1", "simulate"],
+    ["simulat", "r"], ["export", "r", "--format", "c"], ["init"], ["sweep", "s.yaml"],
+    ["simulate", "--no-plots", "r"], ["verify", "--junit"],
+]
+
+
+@pytest.mark.parametrize("argv", LEFT_TO_TYPER, ids=lambda a: " ".join(a) or "(none)")
+def test_other_lines_are_left_to_typer(argv):
+    assert entry.parse(argv) is None
+
+
+def _run(argv, cwd, **kw):
+    return subprocess.run([sys.executable, "-m", "pfctl", *argv], cwd=cwd,
+                          capture_output=True, text=True, timeout=600, **kw)
+
+
+def test_fast_and_typer_paths_agree_on_real_runs(circle_design, copy_run, cli, tmp_path):
+    """The same simulate and a bad design through the console script (entry's path) and
+    through typer (CliRunner on pfctl.cli.app): the same output and exit code."""
+    run = copy_run(circle_design)
+    fast = _run(["simulate", str(run), "--no-plot", "--json"], tmp_path)
+    slow = cli("simulate", run, "--no-plot", "--json")
+    assert fast.returncode == slow.exit_code == 0, (fast.stderr, slow.stderr)
+    a, b = json.loads(fast.stdout), json.loads(slow.stdout)
+    a.pop("wall_time"), b.pop("wall_time")
+    assert a == b
+    quiet = _run(["-q", "simulate", str(run), "--no-plot"], tmp_path)
+    assert quiet.returncode == 0 and quiet.stdout == "" and quiet.stderr == ""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(CIRCLE.read_text().replace("radius: 300.0", "radius: -300.0", 1))
+    fast = _run(["design", str(bad), "--out", str(tmp_path / "o")], tmp_path)
+    slow = cli("design", bad, "--out", tmp_path / "o")
+    assert fast.returncode == slow.exit_code == 2
+    assert fast.stderr == slow.stderr and fast.stderr.count("\n") == 1
+    assert fast.stdout == slow.stdout == ""
+    assert not (tmp_path / "o").exists()
+    none = _run(["verify", str(tmp_path / "nothing")], tmp_path)
+    assert none.returncode == 2 and none.stderr == cli("verify", tmp_path / "nothing").stderr
+
+
+def test_console_script_skips_typer_and_pydantic(circle_design, copy_run, tmp_path):
+    """The point of the fast path: a simulate of a designed run imports no typer (nor
+    YAML, scipy, matplotlib, picos). (pydantic: the spec is read back as records,
+    pfctl.specstore, but pfctl.design.synthesis, which io.hdf5 needs for Design,
+    imports pfctl.spec at module level.)"""
+    run = copy_run(circle_design)
+    code = ("import sys; sys.argv = ['pfctl', 'simulate', sys.argv[1], '--no-plot']\n"
+            "from pfctl.entry import main\n"
+            "try:\n    main()\nexcept SystemExit as e:\n    assert e.code == 0, e.code\n"
+            "print(sorted({m.split('.')[0] for m in sys.modules} & "
+            "{'typer', 'pydantic', 'yaml', 'scipy', 'matplotlib', 'picos'}))")
+    res = subprocess.run([sys.executable, "-c", code, str(run)], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    loaded = json.loads(res.stdout.strip().splitlines()[-1].replace("'", '"'))
+    assert "typer" not in loaded
+    assert not set(loaded) & {"yaml", "scipy", "matplotlib", "picos"}, loaded
