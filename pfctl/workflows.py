@@ -188,7 +188,9 @@ def run_simulation(target=None, plot=True) -> dict:
     from .simulate import simulate
 
     run = resolve_run(target)
-    spec, d, text = load_run_design(run, plain=True)
+    # plain records without the plots (their envelope code is not the records' concern;
+    # with the figures' second, pydantic's import does not count)
+    spec, d, text = load_run_design(run, plain=not plot)
     t0 = time.perf_counter()
     traj = simulate(spec, d)
     wall = time.perf_counter() - t0
