@@ -26,7 +26,6 @@ import glob
 import hashlib
 import json
 import os
-import tempfile
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -142,6 +141,23 @@ def _remove_empty(made: list[Path]) -> None:
             break
 
 
+_TEMP_FLAGS = (os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
+               | getattr(os, "O_CLOEXEC", 0))
+
+
+def _mkstemp(folder: Path, prefix: str, suffix: str) -> tuple[int, str]:
+    """``tempfile.mkstemp(suffix, prefix, folder)``: a new file only this user may read,
+    opened exclusively under a random name (without tempfile's import, which brings
+    shutil, bz2, lzma and random: ~4 ms of each command)."""
+    for _ in range(100):
+        name = os.path.join(folder, f"{prefix}{os.urandom(6).hex()}{suffix}")
+        try:
+            return os.open(name, _TEMP_FLAGS, 0o600), os.path.abspath(name)
+        except FileExistsError:
+            continue
+    raise FileExistsError(errno.EEXIST, "no unused temporary file name", str(folder))
+
+
 @contextmanager
 def atomic_path(target: str | Path, need: int = 0):
     """Yield a temporary path beside ``target``; rename it into place on success only.
@@ -158,8 +174,7 @@ def atomic_path(target: str | Path, need: int = 0):
         check_free_space(target, need)
     try:
         made = _make_parents(target.parent)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
-                                   dir=target.parent)
+        fd, tmp = _mkstemp(target.parent, f".{target.name}.", ".tmp")
     except OSError as exc:
         _remove_empty(made)
         if is_disk_full(exc):
