@@ -459,7 +459,7 @@ def rhs_into(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, X, out):
     rhs_y1(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, X, out)
 
 
-@jit
+@jit_kernel
 def rhs_many(path, sc, L, Tp, fmax, Tm, GH, ce, free, signT, R, Xs, out):
     """:func:`rhs_into` for every state of ``Xs`` (m, 7) into ``out`` (m, 7): the kernel's
     cost per evaluation without an integrator around it (``make bench``)."""

@@ -33,7 +33,7 @@ from .kernel_jit import (
     trivial_pack,
 )
 
-KERNEL_SHA256 = "de769d5a55655139982689b374ed12c53b465667f01441dd3866784be8e0d0b1"
+KERNEL_SHA256 = "bf0a781be447611e1abee9edd6abb31c1e8064d34295b6c96539d73361c261ad"
 """sha256 of ``pfctl/kernel_jit.py``. numba's on-disk cache (``cache=True``) keys a
 compiled function by its own source file only, and the functions here carry the kernel
 compiled into them (:func:`pfctl.kernel_jit.rhs_y1` is inlined): after an edit of
