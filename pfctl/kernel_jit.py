@@ -53,9 +53,27 @@ e.g. to reproduce a table made without numba."""
 try:  # numba is optional: without it the compiled engine is simply not available
     if os.environ.get(DISABLE_ENV) == "1":
         raise ImportError(DISABLE_ENV)
+    from numba import __version__ as _numba_version
     from numba import njit
 except ImportError:  # pragma: no cover - exercised where numba is not installed
     njit = None
+    _numba_version = "0"
+
+NRT_OFF_CHECKED = ((0, 68), (0, 68))
+"""The numba versions (first, last minor) on which the kernel runs with numba's private
+``_nrt=False`` option (:func:`jit_kernel`); outside them the kernel keeps numba's reference
+counting: the same arithmetic and bits, ~2x slower, and nothing relies on a private option
+a later numba may drop or change."""
+
+
+def _nrt_off_options() -> dict:
+    """``{"_nrt": False}`` on the checked numba versions, else ``{}``."""
+    try:
+        version = tuple(int(part) for part in _numba_version.split(".")[:2])
+    except ValueError:  # a development version string: keep numba's defaults
+        return {}
+    low, high = NRT_OFF_CHECKED
+    return {"_nrt": False} if low <= version <= high else {}
 
 
 def available() -> bool:
@@ -81,7 +99,7 @@ def jit_kernel(fn=None, *, inline=False):
         return lambda f: jit_kernel(f, inline=inline)
     if njit is None:
         return fn
-    return njit(cache=True, nogil=True, _nrt=False, forceinline=inline)(fn)
+    return njit(cache=True, nogil=True, forceinline=inline, **_nrt_off_options())(fn)
 
 
 TWO_PI = 2.0 * pi

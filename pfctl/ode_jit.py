@@ -33,7 +33,7 @@ from .kernel_jit import (
     trivial_pack,
 )
 
-KERNEL_SHA256 = "bf0a781be447611e1abee9edd6abb31c1e8064d34295b6c96539d73361c261ad"
+KERNEL_SHA256 = "2707cb06abb48e3f5de9511175957a3b7f06058047ed20c803cef175914f196f"
 """sha256 of ``pfctl/kernel_jit.py``. numba's on-disk cache (``cache=True``) keys a
 compiled function by its own source file only, and the functions here carry the kernel
 compiled into them (:func:`pfctl.kernel_jit.rhs_y1` is inlined): after an edit of

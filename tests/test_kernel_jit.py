@@ -336,3 +336,13 @@ def test_the_dense_coefficients_once_per_step_are_odes_continuous_extension():
             assert np.array_equal(got, alone)
             np.testing.assert_allclose(got, ode._dense(y0, h, K, theta), rtol=1e-14,
                                        atol=1e-14)
+
+
+def test_private_nrt_option_only_on_checked_numba(monkeypatch):
+    """The kernel uses numba's private ``_nrt=False`` only on the numba it was checked on;
+    another version (or a development version string) keeps numba's defaults."""
+    monkeypatch.setattr(kernel_jit, "_numba_version", "0.68.1")
+    assert kernel_jit._nrt_off_options() == {"_nrt": False}
+    for other in ("0.69.0", "0.58.1", "1.0.0", "0.70.0rc1", "dev"):
+        monkeypatch.setattr(kernel_jit, "_numba_version", other)
+        assert kernel_jit._nrt_off_options() == {}, other
