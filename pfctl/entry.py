@@ -74,7 +74,18 @@ def parse(argv: list[str]) -> tuple[str, dict, dict] | None:
         j += 1
     if required and arg not in seen:
         return None
+    if any(isinstance(v, Path) and not _readable_or_absent(v) for v in params.values()):
+        return None  # typer's Path check refuses an existing path it may not read
     return name, params, flags
+
+
+def _readable_or_absent(path: Path) -> bool:
+    """What click's ``Path(exists=False, readable=True)`` accepts: a path that does not
+    exist, or one this process may read."""
+    try:
+        return not os.path.exists(path) or os.access(path, os.R_OK)
+    except (OSError, ValueError):  # an unusable name: typer decides
+        return False
 
 
 def _completing() -> bool:

@@ -156,9 +156,11 @@ class Record:
     fields as frozen attributes, under the model's class name.
 
     Equal (and hashing equal) to a record of the same name and fields; not equal to the
-    pydantic model it stands for. ``model_copy(update=...)``, ``model_dump(mode=...)``
-    and ``model_dump_json()`` give what the model's do for these values (tuples stay
-    tuples in the Python mode, become lists in the JSON mode)."""
+    pydantic model it stands for. ``model_copy(update=...)`` and ``model_dump(mode=...)``
+    give what the model's do for these values (tuples stay tuples in the Python mode,
+    become lists in the JSON mode); ``model_dump_json()`` the same JSON values, but its
+    floats are Python's ``repr`` (``1e-06`` where pydantic writes ``1e-6``): a key for
+    grouping records among themselves, not text to compare with a model's dump."""
 
     __slots__ = ("_fields", "model_fields_set")
 
@@ -203,7 +205,8 @@ class Record:
                 if not exclude_unset or k in self.model_fields_set}
 
     def model_dump_json(self) -> str:
-        """:meth:`model_dump` in the JSON mode, compact (pydantic's separators)."""
+        """:meth:`model_dump` in the JSON mode, compact (pydantic's separators; the floats
+        in Python's ``repr``, not pydantic's shortest form: compare records with records)."""
         return json.dumps(self.model_dump(mode="json"), separators=(",", ":"),
                           ensure_ascii=False, allow_nan=False)
 

@@ -135,3 +135,67 @@ def test_console_script_skips_typer_and_pydantic(circle_design, copy_run, tmp_pa
     loaded = json.loads(res.stdout.strip().splitlines()[-1].replace("'", '"'))
     assert "typer" not in loaded
     assert not set(loaded) & {"yaml", "scipy", "matplotlib", "picos"}, loaded
+
+
+PATH_DEFAULTS = {"exists": False, "file_okay": True, "dir_okay": True, "writable": False,
+                 "readable": True, "resolve_path": False, "allow_dash": False,
+                 "path_type": None}
+"""The click Path settings :func:`entry.parse` reproduces (an existing path must be
+readable, nothing else is checked); a command that declares anything else must not be
+parsed there."""
+
+
+def _declared(param):
+    """What a typer parameter declares that changes how a command line reads."""
+    info = param.type_descriptor.parameter_info
+    return {"opts": sorted(param.opts), "default": param.default,
+            "envvar": (param.envvar, info.envvar), "callback": (param.callback, info.callback),
+            "parser": (info.parser, getattr(info, "click_type", None)),
+            "nargs": param.nargs, "multiple": param.multiple,
+            "flag": getattr(param, "is_flag", None),
+            "path": {k: getattr(info, k, None) for k in PATH_DEFAULTS}}
+
+
+def test_fast_commands_are_the_apps_declarations():
+    """entry.COMMANDS and GLOBAL_FLAGS against cli.py's declarations: a parameter added,
+    renamed, given an envvar, a callback or other Path rules in cli.py fails here until the
+    fast path reads it the same way (or leaves the command to typer)."""
+    group = typer.main.get_command(app)
+    flag_opts = {opt for p in group.params if p.name != "version" for opt in p.opts}
+    assert flag_opts == set(entry.GLOBAL_FLAGS)
+    for p in group.params:
+        if p.name != "version":
+            assert {entry.GLOBAL_FLAGS[o] for o in p.opts} == {p.name}
+            assert _declared(p)["envvar"] == (None, None) and p.default is False
+    path_rules = {**PATH_DEFAULTS}
+    for name, ((arg, required), flags, options) in entry.COMMANDS.items():
+        declared = {p.name: (p, _declared(p)) for p in group.commands[name].params}
+        expected = {arg, *flags.values(), *options.values()}
+        assert set(declared) == expected, name
+        for pname, (param, got) in declared.items():
+            common = {"envvar": (None, None), "callback": (None, None),
+                      "parser": (None, None), "nargs": 1, "multiple": False,
+                      "path": path_rules}
+            assert {k: got[k] for k in common} == common, (name, pname)
+            if pname == arg:
+                assert type(param).__name__ == "TyperArgument" and param.required == required
+                assert param.default is None
+            elif pname in flags.values():
+                assert got["flag"] is True and got["default"] is False
+                assert sorted(o for o, d in flags.items() if d == pname) == got["opts"]
+            else:
+                assert got["flag"] is False and got["default"] is None
+                assert sorted(o for o, d in options.items() if d == pname) == got["opts"]
+
+
+def test_unreadable_existing_path_left_to_typer(tmp_path, monkeypatch):
+    """click refuses an existing path it may not read (readable=True); so does parse."""
+    run = tmp_path / "run"
+    run.mkdir()
+    assert entry.parse(["simulate", str(run)]) is not None
+    real_access = entry.os.access
+    monkeypatch.setattr(entry.os, "access",
+                        lambda p, mode: False if Path(p) == run else real_access(p, mode))
+    assert entry.parse(["simulate", str(run)]) is None
+    assert entry.parse(["verify", "--junit", str(run)]) is None
+    assert entry.parse(["simulate", str(tmp_path / "absent")]) is not None

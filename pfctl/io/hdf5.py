@@ -354,9 +354,14 @@ def read_group(path, group: str, fmt: str, required: tuple, what: str):
     import h5py
 
     p = Path(path)
-    if not p.exists():
+    try:
+        exists, is_dir = p.exists(), p.is_dir()
+    except OSError as exc:  # e.g. a folder on the way that may not be read
+        raise InputError(f"{p}: cannot read ({exc.strerror or exc}); "
+                         f"expected a {what} written by pfctl") from None
+    if not exists:
         raise InputError(f"{p}: no such file (expected a {what} written by pfctl)")
-    if p.is_dir():
+    if is_dir:
         raise InputError(f"{p}: is a directory; expected a {what} file")
     check_seal(p, what)
     try:
