@@ -90,7 +90,7 @@ def velocity_certificate(mo: sampled.Models, T: float, solver: bool = True):
     each rechecked by :func:`velocity_margin` [1/s]; ``(-inf, None)`` if neither exists."""
     cands = []
     if solver:
-        from .lmi import solve_common_lyapunov
+        from .lmi_direct import solve_common_lyapunov
 
         _, X, _ = solve_common_lyapunov(vertex_matrices(mo, T), LAG_DECAY)
         if X is not None:
@@ -192,7 +192,7 @@ def velocity_t_max(mo: sampled.Models, T_up: float) -> float:
     :func:`pfctl.design.sampled.first_failure` on :func:`velocity_certificate` decides,
     as before. paper_circle: 4 margin solves and one confirmation instead of 34 solves.
     """
-    from .lmi import common_lyapunov_margin
+    from .lmi_direct import common_lyapunov_margin
 
     def scan():
         return sampled.first_failure(lambda T: velocity_certificate(mo, T)[0], T_LO, T_HI,

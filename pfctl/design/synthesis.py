@@ -14,7 +14,7 @@ from ..build import build
 from ..errors import InfeasibleError, SpecError
 from ..guidance import c1_constants
 from ..spec import Spec
-from . import lmi
+from . import lmi, lmi_direct
 from .polytope import (
     c3_margin,
     decay_certified,
@@ -125,7 +125,7 @@ def _solve_c3(poly, P, F, K, kc, mu, margin):
     C.3 eigenvalues at the corners; ``certificate`` the descriptor data (or empty).
     """
     if not poly.descriptor:
-        kz = lmi.solve_c3(P @ F, kc.b1, kc.b2, kc.b3, mu, margin)
+        kz = lmi_direct.solve_c3(P @ F, kc.b1, kc.b2, kc.b3, mu, margin)
         if kz.Kz is None:
             raise InfeasibleError(f"C.3 (Kz) failed (solver: {kz.reason})")
         return kz.Kz, kz.status, kz.seconds, c3_margin(kz.Kz, P, F, kc.b1, kc.b2, kc.b3,
@@ -345,7 +345,7 @@ def synthesize(spec: Spec) -> Design:
             res = lmi.solve_c2_descriptor(E_s, Dd_s, poly.p_index, alpha, box_s, bound,
                                           d.margin)
         else:
-            res = lmi.solve_c2(A_s, B_s, poly.p_index, alpha, box_s, bound, d.margin)
+            res = lmi_direct.solve_c2(A_s, B_s, poly.p_index, alpha, box_s, bound, d.margin)
         solves += 1
         seconds += res.seconds
         return certify_c2(poly, res, alpha, box_s)
@@ -355,7 +355,7 @@ def synthesize(spec: Spec) -> Design:
         if poly.descriptor:
             r = lmi.c2_margin(None, None, poly.p_index, alpha, box_s, f, E_s, Dd_s)
         else:
-            r = lmi.c2_margin(A_s, B_s, poly.p_index, alpha, box_s, f)
+            r = lmi_direct.c2_margin(A_s, B_s, poly.p_index, alpha, box_s, f)
         solves += 1
         seconds += r.seconds
         return r.s
@@ -393,7 +393,8 @@ def synthesize(spec: Spec) -> Design:
         region=f"|y1| <= {kc.R_y:g} m, |s1| <= {kc.R_s:g} m, all headings",
         R_y=kc.R_y, R_s=kc.R_s, ddelta_max=kc.ddelta_max,
         kappa_max=path.max_curvature,
-        objective=d.objective, solver=f"picos+{lmi.SOLVER}", status=str(res.status),
+        objective=d.objective, status=str(res.status),
+        solver=f"picos+{lmi.SOLVER}" if poly.descriptor else lmi_direct.SOLVER,
         kz_status=str(kz_status), kz_mode=d.kz.mode,
         c2_form="descriptor" if poly.descriptor else "standard",
         margin_c2=chk["c2_margin"], margin_c3=float(c3.min()),
