@@ -20,11 +20,27 @@ _U = 4.0 * np.finfo(float).eps
 
 
 def _down(x):
-    return x - np.abs(x) * _U - 1e-300
+    """``x - |x| U - 1e-300`` (in place on a temporary: the same operations, in order)."""
+    x = np.asarray(x, float)
+    if x.ndim == 0:
+        return x - np.abs(x) * _U - 1e-300
+    t = np.abs(x)
+    t *= _U
+    np.subtract(x, t, out=t)
+    t -= 1e-300
+    return t
 
 
 def _up(x):
-    return x + np.abs(x) * _U + 1e-300
+    """``x + |x| U + 1e-300`` (in place on a temporary: the same operations, in order)."""
+    x = np.asarray(x, float)
+    if x.ndim == 0:
+        return x + np.abs(x) * _U + 1e-300
+    t = np.abs(x)
+    t *= _U
+    np.add(x, t, out=t)
+    t += 1e-300
+    return t
 
 
 class Iv:
@@ -63,10 +79,12 @@ class Iv:
     def __mul__(self, o):
         if isinstance(o, ad.Dual):
             return NotImplemented
-        o = Iv.of(o)
-        p = np.stack(np.broadcast_arrays(self.lo * o.lo, self.lo * o.hi, self.hi * o.lo,
-                                         self.hi * o.hi))
-        return Iv(_down(p.min(0)), _up(p.max(0)))
+        if not isinstance(o, Iv):  # a point: two products (min and max are exact)
+            a, b = self.lo * o, self.hi * o
+            return Iv(_down(np.minimum(a, b)), _up(np.maximum(a, b)))
+        p1, p2, p3, p4 = self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi
+        return Iv(_down(np.minimum(np.minimum(p1, p2), np.minimum(p3, p4))),
+                  _up(np.maximum(np.maximum(p1, p2), np.maximum(p3, p4))))
 
     __rmul__ = __mul__
 
@@ -117,8 +135,9 @@ class Iv:
 def _cos(x: Iv) -> Iv:
     """Exact range of ``cos`` on ``[lo, hi]`` (then rounded outwards)."""
     a, b = x.lo, x.hi
-    lo = np.minimum(np.cos(a), np.cos(b))
-    hi = np.maximum(np.cos(a), np.cos(b))
+    ca, cb = np.cos(a), np.cos(b)
+    lo = np.minimum(ca, cb)
+    hi = np.maximum(ca, cb)
     k = np.ceil(a / (2 * np.pi))
     hi = np.where(2 * np.pi * k <= b, 1.0, hi)             # a maximum inside
     k = np.ceil((a - np.pi) / (2 * np.pi))
