@@ -282,3 +282,14 @@ def test_root_finding_beats_bisection_and_brackets_the_margin_root(circle):
     s_at = lmi.c2_margin(A_s, B_s, poly.p_index, alpha, box, f).s
     s_above = lmi.c2_margin(A_s, B_s, poly.p_index, alpha + 1e-3, box, f).s
     assert s_at >= m * (1 - 1e-3) and s_above < m
+
+
+def test_distinct_gives_np_unique_values():
+    """polytope.distinct (np.unique without its numpy.ma import) on curvature lists."""
+    from pfctl.design.polytope import distinct
+
+    rng = np.random.default_rng(5)
+    for v in ([0.0], [1 / 300, 0.0, -1 / 300, 0.0, 1 / 300], rng.normal(size=50).round(1),
+              np.zeros(0)):
+        got, want = distinct(v), np.unique(np.asarray(v, float))
+        assert got.dtype == want.dtype and np.array_equal(got, want)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import lyap, sampled
-from .polytope import sym
+from .polytope import distinct, sym
 
 LAG_DECAY = 1e-4
 """Decay rate [1/s] the LMI asks of the common Lyapunov function (rechecked: any positive
@@ -130,7 +130,7 @@ def operating_thrust(design, vessel, kin, kappas) -> dict:
     fr, inside, per = [], True, []
     beta = float(np.arctan2(kin.v_d, kin.u_d))
     Vd = float(np.hypot(kin.u_d, kin.v_d))
-    for kappa in np.unique(np.asarray(kappas, float)):
+    for kappa in distinct(kappas):
         x0 = np.array([0.0, 0.0, -beta, kin.u_d, kin.v_d, kappa * Vd])
         u0 = sampled.local_law(design, vessel, kin, x0, float(kappa))[:3]
         f0 = Tp @ (vessel.B_u @ u0)

@@ -68,6 +68,13 @@ def polytope(vessel: Vessel, p_min: float, p_max: float) -> Polytope:
                     descriptor=vessel.inertia_uncertain)
 
 
+def distinct(values) -> np.ndarray:
+    """``np.unique`` of a 1-d float array (sorted distinct values, the same numbers)
+    without its ``numpy.ma`` import (~8 ms of ``pfctl design``)."""
+    v = np.sort(np.asarray(values, float).ravel())
+    return v[np.concatenate(([True], v[1:] != v[:-1]))] if v.size else v
+
+
 def sym(X):
     return 0.5 * (X + np.swapaxes(X, -1, -2))
 

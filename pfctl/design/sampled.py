@@ -31,7 +31,7 @@ import numpy as np
 
 from . import lyap
 from .hold import EIG_COND_MAX, hold_blocks, hold_factory  # noqa: F401 - re-exported
-from .polytope import interpolate_W, sym
+from .polytope import distinct, interpolate_W, sym
 
 GRID_POINTS = 1001
 """Default number of ``p`` values per ``q`` corner (the same as ``verify.grid_points``)."""
@@ -508,7 +508,7 @@ def local_loop(design, vessel, kin, kappa: float, T: float, delay: float = 0.0,
 def local_models(design, vessel, kin, kappas) -> tuple:
     """:func:`local_linearization` at each distinct curvature of ``kappas``."""
     return tuple(local_linearization(design, vessel, kin, float(k))
-                 for k in np.unique(np.asarray(kappas, float)))
+                 for k in distinct(kappas))
 
 
 def local_radius(design, vessel, kin, kappas, T: float, delay: float = 0.0,

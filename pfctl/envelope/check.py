@@ -7,11 +7,12 @@ picks the approach-angle length for the largest certified cross-track start. No 
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import current_check, current_env
+if TYPE_CHECKING:  # the current law's modules are imported where that law is handled
+    from . import current_env
 from .level import (
     LAW_REASON,
     SAT_RTOL,
@@ -211,6 +212,8 @@ def envelope_of(design, spec, built_model=None, n: int | None = None,
             _GRID_MEMO.clear()
         ves, path, law, alloc = built_model or built(spec)
         if spec.simulation.law == CURRENT_LAW:  # design's search and verify share grids
+            from . import current_env
+
             _MEMO[key] = current_env.compute(design, spec, ves, path, law, alloc,
                                              current_grid(n), limits=lim,
                                              memo=_GRID_MEMO.setdefault(base, {}))
@@ -273,6 +276,8 @@ def verify_block(design, spec, sim: dict | None = None,
         return (dict({k: None for k in keys}, start_inside=False, not_covered=reasons),
                 "fail", "P is not positive definite: V1 has no bounded level set")
     env = env or envelope_of(design, spec, bm)
+    from . import current_check, current_env
+
     is_current = isinstance(env, current_env.CurrentEnvelope)
     if not env.level > 0:
         return (dict(env.to_dict(), start_inside=False, not_covered=reasons), "fail",

@@ -26,6 +26,7 @@ import numpy as np
 
 from .. import ad
 from ..control import Controller
+from ..design.polytope import distinct
 from ..guidance import KinematicLaw
 from .extra import extra_force
 from .interval import certify
@@ -484,13 +485,18 @@ def proven_limits(m: _Model, curvatures, n: int = 41, memo: dict | None = None,
     return lim, rig
 
 
+def curvatures(path) -> tuple:
+    """The path's distinct curvatures, sorted [1/m] (:func:`pfctl.design.polytope.distinct`)."""
+    return tuple(float(v) for v in distinct(path.k))
+
+
 def design_limits(design, vessel, path, law: KinematicLaw, allocator=None,
                   n: int = 41) -> dict:
     """The level limits ``pfctl design`` stores (:func:`proven_limits`), without the
     user-facing box and start check of :func:`compute` (design.h5 keeps the limits only;
     verify rebuilds the envelope from them)."""
     m = _model(design, vessel, law, allocator)
-    curv = tuple(float(k) for k in np.unique(np.asarray(path.k, float)))
+    curv = curvatures(path)
     return {k: float(v) for k, v in proven_limits(m, curv, n, quick=True)[0].items()}
 
 
@@ -505,7 +511,7 @@ def compute(design, vessel, path, law: KinematicLaw, allocator=None, n: int = 41
     ``1 - SAT_RTOL``).
     """
     m = _model(design, vessel, law, allocator)
-    curv = tuple(float(k) for k in np.unique(np.asarray(path.k, float)))
+    curv = curvatures(path)
     memo: dict = {}
     if limits is None:
         lim, rig = proven_limits(m, curv, n, memo)
