@@ -301,9 +301,8 @@ def _grid_bound(m: _Model, c: float, kappa: float, n: int):
         ys = side * half
         S, Y, E = np.meshgrid(xs, ys, xs, indexing="ij")
         y_phys = r * Y + side * Y1_SIDE
-        _, phi, g0, g, L = kinematic_terms(law, r * S.ravel(), y_phys.ravel(),
-                                           np.sqrt(law.gamma) * r * E.ravel(), kappa)
-        A0, beta = bound_terms(m, phi, g0, g, L)
+        A0, beta = node_bounds(m, r * S.ravel(), y_phys.ravel(),
+                               np.sqrt(law.gamma) * r * E.ravel(), kappa)
         shape = S.shape + (len(m.f_max),)
         A0, beta = A0.reshape(shape) / m.f_max, beta.reshape(shape) / m.f_max
         Acell, bcell = _cell_bound(A0), _cell_bound(beta)
@@ -318,6 +317,22 @@ def _grid_bound(m: _Model, c: float, kappa: float, n: int):
         out_share = np.where(better, margin[idx] / np.maximum(total[idx], 1e-300), out_share)
         out_b = np.where(better, total[idx], out_b)
     return out_b, out_share
+
+
+NODE_CHUNK = 4096
+"""Nodes per pass of :func:`node_bounds` (every operation is per node: chunks that stay
+in cache, ~3x faster than one pass over the 41-grid's 17 661 nodes per side, the same
+numbers)."""
+
+
+def node_bounds(m: _Model, s1, y1, e, kappa):
+    """:func:`bound_terms` of :func:`kinematic_terms` at the nodes ``(s1, y1, e)`` (1-d),
+    in chunks of :data:`NODE_CHUNK`: ``(|f0| + extra, beta)`` (n, nt)."""
+    law = m.ctrl.kin
+    parts = [bound_terms(m, *kinematic_terms(law, s1[i:i + NODE_CHUNK], y1[i:i + NODE_CHUNK],
+                                             e[i:i + NODE_CHUNK], kappa)[1:])
+             for i in range(0, len(s1), NODE_CHUNK)]
+    return np.concatenate([a for a, _ in parts]), np.concatenate([b for _, b in parts])
 
 
 def _cell_bound(F):
