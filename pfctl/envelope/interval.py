@@ -201,6 +201,12 @@ def _lin(coef, xs, const=0.0):
     return out
 
 
+def _stack(ivs) -> Iv:
+    """Intervals of one shape stacked on a new leading axis."""
+    return Iv(np.stack([np.broadcast_to(v.lo, ivs[0].lo.shape) for v in ivs]),
+              np.stack([np.broadcast_to(v.hi, ivs[0].lo.shape) for v in ivs]))
+
+
 def cell_bound(m, s1: Iv, y1: Iv, e: Iv, kappa: float, side: float):
     """Enclosures ``(sup |f0_i|, sup beta_i)`` (n, nt) [N] over the boxes ``s1 x y1 x e``
     (all on the ``side`` of ``y1 = 0``): :func:`pfctl.envelope.level.thrust_bound_at`'s
@@ -214,11 +220,14 @@ def cell_bound(m, s1: Iv, y1: Iv, e: Iv, kappa: float, side: float):
     ds1 = -sd * (1 - kappa * y1) + law.u_d * cf - law.v_d * sf
     dy1 = -kappa * sd * s1 + law.u_d * sf + law.v_d * cf
     dpsi = r_d - kappa * sd
-    g0 = _yaw_rate(law, D(s1, ds1), D(y1, dy1), D(psi_f, dpsi), kappa, side)[0].der
+    # the four tangents (the motion, then the unit ones of s1, y1, psi_f) in one dual pass:
+    # the derivative parts carry a leading axis of directions, every operation is
+    # elementwise, so each direction's enclosure is that of its own pass
     zero, one = Iv(0.0 * s1.lo), Iv(1.0 + 0.0 * s1.lo)
-    r_s = _yaw_rate(law, D(s1, one), D(y1, zero), D(psi_f, zero), kappa, side)[0].der
-    r_y = _yaw_rate(law, D(s1, zero), D(y1, one), D(psi_f, zero), kappa, side)[0].der
-    r_p = _yaw_rate(law, D(s1, zero), D(y1, zero), D(psi_f, one), kappa, side)[0].der
+    der = _yaw_rate(law, D(s1, _stack([ds1, one, zero, zero])),
+                    D(y1, _stack([dy1, zero, one, zero])),
+                    D(psi_f, _stack([dpsi, zero, zero, one])), kappa, side)[0].der
+    g0, r_s, r_y, r_p = (Iv(der.lo[j], der.hi[j]) for j in range(4))
     g = (r_s * cf + r_y * sf, -1.0 * (r_s * sf) + r_y * cf, r_p)
     e_ = psi_f - _delta(law, y1, side)[0]   # = e, kept as the law computes it
     gy = y1 - e_ * dy / law.gamma
