@@ -301,14 +301,19 @@ def _grid_bound(m: _Model, c: float, kappa: float, n: int):
         ys = side * half
         S, Y, E = np.meshgrid(xs, ys, xs, indexing="ij")
         y_phys = r * Y + side * Y1_SIDE
-        A0, beta = node_bounds(m, r * S.ravel(), y_phys.ravel(),
-                               np.sqrt(law.gamma) * r * E.ravel(), kappa)
-        shape = S.shape + (len(m.f_max),)
-        A0, beta = A0.reshape(shape) / m.f_max, beta.reshape(shape) / m.f_max
-        Acell, bcell = _cell_bound(A0), _cell_bound(beta)
         lo = [np.where(v[:-1] * v[1:] <= 0, 0.0, np.minimum(v[:-1]**2, v[1:]**2))
               for v in (xs, ys)]  # smallest xi_k^2 on each cell's interval
         d2 = lo[0][:, None, None] + lo[1][None, :, None] + lo[0][None, None, :]
+        # only the nodes a kept cell's bound reads (its own and its neighbours' in the
+        # 3-block of the Lipschitz estimate: 71 % of the 41-grid); the others stay NaN,
+        # which reaches no kept cell
+        at = np.flatnonzero(needed_nodes(d2 < 1.0))
+        A0, beta = (np.full((S.size, len(m.f_max)), np.nan) for _ in range(2))
+        A0[at], beta[at] = node_bounds(m, r * S.ravel()[at], y_phys.ravel()[at],
+                                       np.sqrt(law.gamma) * r * E.ravel()[at], kappa)
+        shape = S.shape + (len(m.f_max),)
+        A0, beta = A0.reshape(shape) / m.f_max, beta.reshape(shape) / m.f_max
+        Acell, bcell = _cell_bound(A0), _cell_bound(beta)
         rho = np.sqrt(np.maximum(c * (1.0 - d2), 0.0) / mu)[..., None]
         total = (Acell[0] + rho * bcell[0])[d2 < 1.0]
         margin = (Acell[1] + rho * bcell[1])[d2 < 1.0]
@@ -317,6 +322,22 @@ def _grid_bound(m: _Model, c: float, kappa: float, n: int):
         out_share = np.where(better, margin[idx] / np.maximum(total[idx], 1e-300), out_share)
         out_b = np.where(better, total[idx], out_b)
     return out_b, out_share
+
+
+def needed_nodes(keep: np.ndarray) -> np.ndarray:
+    """The nodes (n0, n1, n2) whose values :func:`_cell_bound` reads for the cells
+    ``keep`` (n0-1, n1-1, n2-1): the corners of every cell in a kept cell's 3-block."""
+    cells = keep.copy()
+    for ax in range(cells.ndim):  # the 3-block, edge-clamped
+        sl = [(slice(None),) * ax + (slice(a, b),) for a, b in ((1, None), (None, -1))]
+        grown = cells.copy()
+        grown[sl[0]] |= cells[sl[1]]
+        grown[sl[1]] |= cells[sl[0]]
+        cells = grown
+    nodes = np.zeros(tuple(k + 1 for k in cells.shape), bool)
+    for corner in np.ndindex(*(2,) * cells.ndim):
+        nodes[tuple(slice(c, c + k) for c, k in zip(corner, cells.shape))] |= cells
+    return nodes
 
 
 NODE_CHUNK = 4096
