@@ -402,3 +402,38 @@ def test_quick_proof_of_design_implies_the_standard_proof_of_verify(circle):
     assert EL.quick_proof(m, lvl, curv, 41)[1]
     assert not EL.quick_proof(m, 2 * lvl, curv, 41)[1]
     assert not EL.rigorous_bound(m, 2 * lvl, curv, 41)[1]
+
+
+def test_needed_nodes_are_exactly_what_the_kept_cells_read():
+    """level.needed_nodes: NaN on every other node leaves the kept cells' bounds bitwise
+    as they were, and NaN on any one needed node reaches some kept cell (it is not
+    larger than it must be)."""
+    n = 11
+    xs, ys = np.linspace(-1, 1, n), np.linspace(0, 1, n // 2 + 1)
+    lo = [np.where(v[:-1] * v[1:] <= 0, 0.0, np.minimum(v[:-1]**2, v[1:]**2)) for v in (xs, ys)]
+    keep = (lo[0][:, None, None] + lo[1][None, :, None] + lo[0][None, None, :]) < 1.0
+    need = EL.needed_nodes(keep)
+    assert need.shape == (n, n // 2 + 1, n) and 0 < need.sum() < need.size
+    F = np.random.default_rng(2).random(need.shape + (2,))
+    ref = EL._cell_bound(F)
+    G = np.where(need[..., None], F, np.nan)
+    got = EL._cell_bound(G)
+    for a, b in zip(ref, got):
+        assert np.array_equal(a[keep], b[keep])
+    for idx in np.argwhere(need)[::7]:
+        H = F.copy()
+        H[tuple(idx)] = np.nan
+        assert np.isnan(EL._cell_bound(H)[0][keep]).any()
+
+
+def test_grid_bound_nodes_in_chunks_match_one_pass(circle):
+    """level.node_bounds (chunks of NODE_CHUNK nodes) against one pass of
+    kinematic_terms + bound_terms over all nodes: bitwise."""
+    c, law = circle, circle["law"]
+    m = E._model(c["design"], c["ves"], law, c["al"])
+    rng = np.random.default_rng(4)
+    n = 2 * EL.NODE_CHUNK + 17
+    s1, y1, e = rng.uniform(-12, 12, n), rng.uniform(1e-9, 12, n), rng.uniform(-0.1, 0.1, n)
+    a, b = EL.node_bounds(m, s1, y1, e, 1 / 300)
+    a_ref, b_ref = EL.bound_terms(m, *E.kinematic_terms(law, s1, y1, e, 1 / 300)[1:])
+    assert np.array_equal(a, a_ref) and np.array_equal(b, b_ref)

@@ -126,3 +126,46 @@ def _sampled_bound(m, law, c, kappa, n=100_000, seed=7):
                                  np.sqrt(law.gamma) * r * xi[:, 2], kappa)
     rho = np.sqrt(c * (1 - d2) / m.ctrl.mu)[:, None]
     return ((A0 + rho * beta) / m.f_max).max(axis=0)
+
+
+def test_one_dual_pass_of_four_tangents_is_four_passes(pc):
+    """interval.cell_bound's four tangents in one dual pass give bitwise the enclosures of
+    four separate passes (the form before the merge), on random boxes of both sides."""
+    m, law = pc["m"], pc["law"]
+    D = IV.ad.Dual
+    rng = np.random.default_rng(11)
+    for side in (-1.0, 1.0):
+        lo = rng.uniform(0.0, 20.0, (300, 3)) * np.array([1.0, side, 0.01])
+        lo[:, 0] -= 10.0
+        hi = lo + rng.uniform(0.01, 1.0, (300, 3)) * np.array([1.0, 1.0, 0.01])
+        lo[:, 1], hi[:, 1] = np.minimum(lo[:, 1], hi[:, 1]), np.maximum(lo[:, 1], hi[:, 1])
+        s1, y1, e = (IV.Iv(lo[:, j], hi[:, j]) for j in range(3))
+        kappa = 1 / 300
+        got = IV.cell_bound(m, s1, y1, e, kappa, side)
+        psi_f = e + IV._delta(law, y1, side)[0]
+        r_d, sd, _, dy = IV._yaw_rate(law, s1, y1, psi_f, kappa, side)
+        cf, sf = IV.ad.cos(psi_f), IV.ad.sin(psi_f)
+        ds1 = -sd * (1 - kappa * y1) + law.u_d * cf - law.v_d * sf
+        dy1 = -kappa * sd * s1 + law.u_d * sf + law.v_d * cf
+        dpsi = r_d - kappa * sd
+        g0 = IV._yaw_rate(law, D(s1, ds1), D(y1, dy1), D(psi_f, dpsi), kappa, side)[0].der
+        zero, one = IV.Iv(0.0 * s1.lo), IV.Iv(1.0 + 0.0 * s1.lo)
+        r = [IV._yaw_rate(law, *(D(x, one if i == j else zero) for i, x in
+                                 enumerate((s1, y1, psi_f))), kappa, side)[0].der
+             for j in range(3)]
+        g = (r[0] * cf + r[1] * sf, -1.0 * (r[0] * sf) + r[1] * cf, r[2])
+        e_ = psi_f - IV._delta(law, y1, side)[0]
+        gy = y1 - e_ * dy / law.gamma
+        L = (s1 * cf + gy * sf, -1.0 * (s1 * sf) + gy * cf, e_ / law.gamma)
+        ref = IV.assemble(m, r_d, g0, g, L)
+        assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
+
+
+def test_point_times_interval_is_the_four_product_form():
+    """Iv * point (two products) against Iv * Iv(point) (the four-product form): bitwise."""
+    rng = np.random.default_rng(12)
+    x = _rand_iv(rng, 1000)
+    for p in (2.5, -0.75, 0.0, rng.normal(size=1000)):
+        a, b = x * p, x * IV.Iv(np.asarray(p, float) + 0.0 * x.lo)
+        assert np.array_equal(a.lo, b.lo) and np.array_equal(a.hi, b.hi)
+        assert np.array_equal((p * x).lo, a.lo)
