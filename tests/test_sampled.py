@@ -625,3 +625,19 @@ def test_numpy_lyapunov_solves_match_scipy(n):
     assert np.allclose(Xc, sla.solve_continuous_lyapunov(Ac, Q), rtol=1e-9, atol=1e-10)
     assert np.abs(Ad @ Xd @ Ad.T - Xd + Q).max() < 1e-9 * np.abs(Q).max() * np.abs(Xd).max()
     assert np.abs(Ac @ Xc + Xc @ Ac.T - Q).max() < 1e-9 * np.abs(Q).max() * np.abs(Xc).max()
+
+
+def test_check_without_inputs_in_flight_skips_only_identical_norms(circle):
+    """sampled.check's shortcut: without rows of inputs in flight (no delay, no hold
+    states) the mixed matrices are the grid's own, so their norms are ``rho`` itself
+    (bitwise); with a delay they differ, and there the mixes are still computed."""
+    design, ves = circle[1], circle[2]
+    mo = sampled.models(design, ves)
+    As, Bs, Ks = mo.lines[0]
+    for T, delay in ((0.5, 0.0), (0.5, 0.5)):
+        Psis = sampled.loop_matrix(As, Bs, Ks, T, delay, hold=mo.holds[0] if mo.holds else None)
+        lo_mix = Psis[:-1].copy()
+        lo_mix[:, As.shape[1]:] = Psis[1:, As.shape[1]:]
+        same = np.array_equal(sampled.norm2(lo_mix), sampled.norm2(Psis[:-1]))
+        assert same == (Psis.shape[1] == As.shape[1])
+    assert sampled.check(design, ves, 0.5, 0.0, prepared=mo).margin > 0

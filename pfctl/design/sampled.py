@@ -295,10 +295,13 @@ def check(design, vessel, T: float, delay: float = 0.0, n_grid: int = GRID_POINT
             hlam = _derivative_bound(As, Bs, Ks, T, delay,
                                      mo.norms[i] if mo.norms else None)
             n3 = As.shape[1]
-            lo_mix, hi_mix = Psis[:-1].copy(), Psis[1:].copy()
-            lo_mix[:, n3:], hi_mix[:, n3:] = Psis[1:, n3:], Psis[:-1, n3:]
-            r_lo = np.maximum(rho[:-1], norm2(Xh @ lo_mix @ Xhi))
-            r_hi = np.maximum(rho[1:], norm2(Xh @ hi_mix @ Xhi))
+            if Psis.shape[1] > n3:  # the rows of the inputs in flight, swapped
+                lo_mix, hi_mix = Psis[:-1].copy(), Psis[1:].copy()
+                lo_mix[:, n3:], hi_mix[:, n3:] = Psis[1:, n3:], Psis[:-1, n3:]
+                r_lo = np.maximum(rho[:-1], norm2(Xh @ lo_mix @ Xhi))
+                r_hi = np.maximum(rho[1:], norm2(Xh @ hi_mix @ Xhi))
+            else:  # none (no delay, no hold states): the mixes are the grid's own matrices
+                r_lo, r_hi = rho[:-1], rho[1:]
             cover = 0.5 * (r_lo + r_hi) + 0.5 * cX * hlam
             rho_bound = max(rho_bound, float(cover.max()), float(rho.max()))
         else:
