@@ -9,7 +9,9 @@ from pfctl.design import lag, lmi, lmi_direct, sdp
 from pfctl.design.polytope import polytope
 from pfctl.design.sdp import Program, block
 
-STANDARD = ["paper_circle", "paper_literal", "straight_line", "lawnmower"]
+STANDARD = ["paper_circle", "paper_literal", "straight_line", "lawnmower", "paper_circle_10hz",
+            "current_circle"]
+"""The shipped configs in standard form (uncertain_inertia: descriptor form, on picos)."""
 TOL = 1e-7
 """Agreement asked of two solves of the same problem [-]: CVXOPT's tolerances are 1e-8
 (relative), so the optimal values agree to ~1e-8 of their scale (they are bitwise equal
