@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import lyap, sampled
-from .polytope import sym
+from .polytope import distinct, sym
 
 LAG_DECAY = 1e-4
 """Decay rate [1/s] the LMI asks of the common Lyapunov function (rechecked: any positive
@@ -90,7 +90,7 @@ def velocity_certificate(mo: sampled.Models, T: float, solver: bool = True):
     each rechecked by :func:`velocity_margin` [1/s]; ``(-inf, None)`` if neither exists."""
     cands = []
     if solver:
-        from .lmi import solve_common_lyapunov
+        from .lmi_direct import solve_common_lyapunov
 
         _, X, _ = solve_common_lyapunov(vertex_matrices(mo, T), LAG_DECAY)
         if X is not None:
@@ -130,7 +130,7 @@ def operating_thrust(design, vessel, kin, kappas) -> dict:
     fr, inside, per = [], True, []
     beta = float(np.arctan2(kin.v_d, kin.u_d))
     Vd = float(np.hypot(kin.u_d, kin.v_d))
-    for kappa in np.unique(np.asarray(kappas, float)):
+    for kappa in distinct(kappas):
         x0 = np.array([0.0, 0.0, -beta, kin.u_d, kin.v_d, kappa * Vd])
         u0 = sampled.local_law(design, vessel, kin, x0, float(kappa))[:3]
         f0 = Tp @ (vessel.B_u @ u0)
@@ -192,7 +192,7 @@ def velocity_t_max(mo: sampled.Models, T_up: float) -> float:
     :func:`pfctl.design.sampled.first_failure` on :func:`velocity_certificate` decides,
     as before. paper_circle: 4 margin solves and one confirmation instead of 34 solves.
     """
-    from .lmi import common_lyapunov_margin
+    from .lmi_direct import common_lyapunov_margin
 
     def scan():
         return sampled.first_failure(lambda T: velocity_certificate(mo, T)[0], T_LO, T_HI,

@@ -20,11 +20,27 @@ _U = 4.0 * np.finfo(float).eps
 
 
 def _down(x):
-    return x - np.abs(x) * _U - 1e-300
+    """``x - |x| U - 1e-300`` (in place on a temporary: the same operations, in order)."""
+    x = np.asarray(x, float)
+    if x.ndim == 0:
+        return x - np.abs(x) * _U - 1e-300
+    t = np.abs(x)
+    t *= _U
+    np.subtract(x, t, out=t)
+    t -= 1e-300
+    return t
 
 
 def _up(x):
-    return x + np.abs(x) * _U + 1e-300
+    """``x + |x| U + 1e-300`` (in place on a temporary: the same operations, in order)."""
+    x = np.asarray(x, float)
+    if x.ndim == 0:
+        return x + np.abs(x) * _U + 1e-300
+    t = np.abs(x)
+    t *= _U
+    np.add(x, t, out=t)
+    t += 1e-300
+    return t
 
 
 class Iv:
@@ -63,10 +79,12 @@ class Iv:
     def __mul__(self, o):
         if isinstance(o, ad.Dual):
             return NotImplemented
-        o = Iv.of(o)
-        p = np.stack(np.broadcast_arrays(self.lo * o.lo, self.lo * o.hi, self.hi * o.lo,
-                                         self.hi * o.hi))
-        return Iv(_down(p.min(0)), _up(p.max(0)))
+        if not isinstance(o, Iv):  # a point: two products (min and max are exact)
+            a, b = self.lo * o, self.hi * o
+            return Iv(_down(np.minimum(a, b)), _up(np.maximum(a, b)))
+        p1, p2, p3, p4 = self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi
+        return Iv(_down(np.minimum(np.minimum(p1, p2), np.minimum(p3, p4))),
+                  _up(np.maximum(np.maximum(p1, p2), np.maximum(p3, p4))))
 
     __rmul__ = __mul__
 
@@ -117,8 +135,9 @@ class Iv:
 def _cos(x: Iv) -> Iv:
     """Exact range of ``cos`` on ``[lo, hi]`` (then rounded outwards)."""
     a, b = x.lo, x.hi
-    lo = np.minimum(np.cos(a), np.cos(b))
-    hi = np.maximum(np.cos(a), np.cos(b))
+    ca, cb = np.cos(a), np.cos(b)
+    lo = np.minimum(ca, cb)
+    hi = np.maximum(ca, cb)
     k = np.ceil(a / (2 * np.pi))
     hi = np.where(2 * np.pi * k <= b, 1.0, hi)             # a maximum inside
     k = np.ceil((a - np.pi) / (2 * np.pi))
@@ -182,6 +201,12 @@ def _lin(coef, xs, const=0.0):
     return out
 
 
+def _stack(ivs) -> Iv:
+    """Intervals of one shape stacked on a new leading axis."""
+    return Iv(np.stack([np.broadcast_to(v.lo, ivs[0].lo.shape) for v in ivs]),
+              np.stack([np.broadcast_to(v.hi, ivs[0].lo.shape) for v in ivs]))
+
+
 def cell_bound(m, s1: Iv, y1: Iv, e: Iv, kappa: float, side: float):
     """Enclosures ``(sup |f0_i|, sup beta_i)`` (n, nt) [N] over the boxes ``s1 x y1 x e``
     (all on the ``side`` of ``y1 = 0``): :func:`pfctl.envelope.level.thrust_bound_at`'s
@@ -195,11 +220,14 @@ def cell_bound(m, s1: Iv, y1: Iv, e: Iv, kappa: float, side: float):
     ds1 = -sd * (1 - kappa * y1) + law.u_d * cf - law.v_d * sf
     dy1 = -kappa * sd * s1 + law.u_d * sf + law.v_d * cf
     dpsi = r_d - kappa * sd
-    g0 = _yaw_rate(law, D(s1, ds1), D(y1, dy1), D(psi_f, dpsi), kappa, side)[0].der
+    # the four tangents (the motion, then the unit ones of s1, y1, psi_f) in one dual pass:
+    # the derivative parts carry a leading axis of directions, every operation is
+    # elementwise, so each direction's enclosure is that of its own pass
     zero, one = Iv(0.0 * s1.lo), Iv(1.0 + 0.0 * s1.lo)
-    r_s = _yaw_rate(law, D(s1, one), D(y1, zero), D(psi_f, zero), kappa, side)[0].der
-    r_y = _yaw_rate(law, D(s1, zero), D(y1, one), D(psi_f, zero), kappa, side)[0].der
-    r_p = _yaw_rate(law, D(s1, zero), D(y1, zero), D(psi_f, one), kappa, side)[0].der
+    der = _yaw_rate(law, D(s1, _stack([ds1, one, zero, zero])),
+                    D(y1, _stack([dy1, zero, one, zero])),
+                    D(psi_f, _stack([dpsi, zero, zero, one])), kappa, side)[0].der
+    g0, r_s, r_y, r_p = (Iv(der.lo[j], der.hi[j]) for j in range(4))
     g = (r_s * cf + r_y * sf, -1.0 * (r_s * sf) + r_y * cf, r_p)
     e_ = psi_f - _delta(law, y1, side)[0]   # = e, kept as the law computes it
     gy = y1 - e_ * dy / law.gamma

@@ -26,6 +26,7 @@ import numpy as np
 
 from .. import ad
 from ..control import Controller
+from ..design.polytope import distinct
 from ..guidance import KinematicLaw
 from .extra import extra_force
 from .interval import certify
@@ -300,15 +301,19 @@ def _grid_bound(m: _Model, c: float, kappa: float, n: int):
         ys = side * half
         S, Y, E = np.meshgrid(xs, ys, xs, indexing="ij")
         y_phys = r * Y + side * Y1_SIDE
-        _, phi, g0, g, L = kinematic_terms(law, r * S.ravel(), y_phys.ravel(),
-                                           np.sqrt(law.gamma) * r * E.ravel(), kappa)
-        A0, beta = bound_terms(m, phi, g0, g, L)
-        shape = S.shape + (len(m.f_max),)
-        A0, beta = A0.reshape(shape) / m.f_max, beta.reshape(shape) / m.f_max
-        Acell, bcell = _cell_bound(A0), _cell_bound(beta)
         lo = [np.where(v[:-1] * v[1:] <= 0, 0.0, np.minimum(v[:-1]**2, v[1:]**2))
               for v in (xs, ys)]  # smallest xi_k^2 on each cell's interval
         d2 = lo[0][:, None, None] + lo[1][None, :, None] + lo[0][None, None, :]
+        # only the nodes a kept cell's bound reads (its own and its neighbours' in the
+        # 3-block of the Lipschitz estimate: 71 % of the 41-grid); the others stay NaN,
+        # which reaches no kept cell
+        at = np.flatnonzero(needed_nodes(d2 < 1.0))
+        A0, beta = (np.full((S.size, len(m.f_max)), np.nan) for _ in range(2))
+        A0[at], beta[at] = node_bounds(m, r * S.ravel()[at], y_phys.ravel()[at],
+                                       np.sqrt(law.gamma) * r * E.ravel()[at], kappa)
+        shape = S.shape + (len(m.f_max),)
+        A0, beta = A0.reshape(shape) / m.f_max, beta.reshape(shape) / m.f_max
+        Acell, bcell = _cell_bound(A0), _cell_bound(beta)
         rho = np.sqrt(np.maximum(c * (1.0 - d2), 0.0) / mu)[..., None]
         total = (Acell[0] + rho * bcell[0])[d2 < 1.0]
         margin = (Acell[1] + rho * bcell[1])[d2 < 1.0]
@@ -317,6 +322,38 @@ def _grid_bound(m: _Model, c: float, kappa: float, n: int):
         out_share = np.where(better, margin[idx] / np.maximum(total[idx], 1e-300), out_share)
         out_b = np.where(better, total[idx], out_b)
     return out_b, out_share
+
+
+def needed_nodes(keep: np.ndarray) -> np.ndarray:
+    """The nodes (n0, n1, n2) whose values :func:`_cell_bound` reads for the cells
+    ``keep`` (n0-1, n1-1, n2-1): the corners of every cell in a kept cell's 3-block."""
+    cells = keep.copy()
+    for ax in range(cells.ndim):  # the 3-block, edge-clamped
+        sl = [(slice(None),) * ax + (slice(a, b),) for a, b in ((1, None), (None, -1))]
+        grown = cells.copy()
+        grown[sl[0]] |= cells[sl[1]]
+        grown[sl[1]] |= cells[sl[0]]
+        cells = grown
+    nodes = np.zeros(tuple(k + 1 for k in cells.shape), bool)
+    for corner in np.ndindex(*(2,) * cells.ndim):
+        nodes[tuple(slice(c, c + k) for c, k in zip(corner, cells.shape))] |= cells
+    return nodes
+
+
+NODE_CHUNK = 4096
+"""Nodes per pass of :func:`node_bounds` (every operation is per node: chunks that stay
+in cache, ~3x faster than one pass over the 41-grid's 17 661 nodes per side, the same
+numbers)."""
+
+
+def node_bounds(m: _Model, s1, y1, e, kappa):
+    """:func:`bound_terms` of :func:`kinematic_terms` at the nodes ``(s1, y1, e)`` (1-d),
+    in chunks of :data:`NODE_CHUNK`: ``(|f0| + extra, beta)`` (n, nt)."""
+    law = m.ctrl.kin
+    parts = [bound_terms(m, *kinematic_terms(law, s1[i:i + NODE_CHUNK], y1[i:i + NODE_CHUNK],
+                                             e[i:i + NODE_CHUNK], kappa)[1:])
+             for i in range(0, len(s1), NODE_CHUNK)]
+    return np.concatenate([a for a, _ in parts]), np.concatenate([b for _, b in parts])
 
 
 def _cell_bound(F):
@@ -484,13 +521,18 @@ def proven_limits(m: _Model, curvatures, n: int = 41, memo: dict | None = None,
     return lim, rig
 
 
+def curvatures(path) -> tuple:
+    """The path's distinct curvatures, sorted [1/m] (:func:`pfctl.design.polytope.distinct`)."""
+    return tuple(float(v) for v in distinct(path.k))
+
+
 def design_limits(design, vessel, path, law: KinematicLaw, allocator=None,
                   n: int = 41) -> dict:
     """The level limits ``pfctl design`` stores (:func:`proven_limits`), without the
     user-facing box and start check of :func:`compute` (design.h5 keeps the limits only;
     verify rebuilds the envelope from them)."""
     m = _model(design, vessel, law, allocator)
-    curv = tuple(float(k) for k in np.unique(np.asarray(path.k, float)))
+    curv = curvatures(path)
     return {k: float(v) for k, v in proven_limits(m, curv, n, quick=True)[0].items()}
 
 
@@ -505,7 +547,7 @@ def compute(design, vessel, path, law: KinematicLaw, allocator=None, n: int = 41
     ``1 - SAT_RTOL``).
     """
     m = _model(design, vessel, law, allocator)
-    curv = tuple(float(k) for k in np.unique(np.asarray(path.k, float)))
+    curv = curvatures(path)
     memo: dict = {}
     if limits is None:
         lim, rig = proven_limits(m, curv, n, memo)
