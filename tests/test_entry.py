@@ -120,9 +120,8 @@ def test_fast_and_typer_paths_agree_on_real_runs(circle_design, copy_run, cli, t
 
 def test_console_script_skips_typer_and_pydantic(circle_design, copy_run, tmp_path):
     """The point of the fast path: a simulate of a designed run imports no typer (nor
-    YAML, scipy, matplotlib, picos). (pydantic: the spec is read back as records,
-    pfctl.specstore, but pfctl.design.synthesis, which io.hdf5 needs for Design,
-    imports pfctl.spec at module level.)"""
+    pydantic, YAML, scipy, matplotlib, picos: the spec is read back as records,
+    pfctl.specstore, and pfctl.spec is imported for annotations only)."""
     run = copy_run(circle_design)
     code = ("import sys; sys.argv = ['pfctl', 'simulate', sys.argv[1], '--no-plot']\n"
             "from pfctl.entry import main\n"
@@ -133,8 +132,7 @@ def test_console_script_skips_typer_and_pydantic(circle_design, copy_run, tmp_pa
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
     loaded = json.loads(res.stdout.strip().splitlines()[-1].replace("'", '"'))
-    assert "typer" not in loaded
-    assert not set(loaded) & {"yaml", "scipy", "matplotlib", "picos"}, loaded
+    assert loaded == [], loaded
 
 
 PATH_DEFAULTS = {"exists": False, "file_okay": True, "dir_okay": True, "writable": False,

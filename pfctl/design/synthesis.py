@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..build import build
 from ..errors import InfeasibleError, SpecError
 from ..guidance import c1_constants
-from ..spec import Spec
 from . import lmi, lmi_direct
 from .polytope import (
     c3_margin,
@@ -23,6 +23,9 @@ from .polytope import (
     polytope,
     sym,
 )
+
+if TYPE_CHECKING:  # annotations only: io.hdf5 imports Design, and simulate no pydantic
+    from ..spec import Spec
 
 RECHECK_TOL = 1e-6
 """Allowed shortfall of a rechecked decay rate against the one asked for [1/s]."""
