@@ -178,9 +178,15 @@ def _bytecode_note() -> str:
 
 
 def _per_evaluation(rhs, states, repeat=REPEAT) -> float:
-    """Median wall time of one ``rhs`` evaluation over ``states`` [s]."""
-    t, _ = _median_time(lambda: [rhs(0.0, x) for x in states], repeat)
-    return t / len(states)
+    """Median CPU time (this thread's) of one ``rhs`` evaluation over ``states`` [s]: the
+    clock of the arithmetic floors it is divided by."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.thread_time()
+        for x in states:
+            rhs(0.0, x)
+        times.append(time.thread_time() - t0)
+    return statistics.median(times) / len(states)
 
 
 def benchmark(n: int = 16, study=None) -> dict:
@@ -363,7 +369,7 @@ def main() -> None:
     print("  where it comes from:")
     print(f"    rhs evaluations           {n_naive} / {nfev} = {n_naive / nfev:.1f}x fewer "
           "(error-controlled DOPRI5 steps of 6 evaluations instead of Euler at 50 Hz)")
-    print(f"    cost of one evaluation    reference {1e6 * c_ref:.1f} us, kernel "
+    print(f"    cost of one evaluation (CPU) reference {1e6 * c_ref:.1f} us, kernel "
           f"{1e6 * c_ker:.1f} us = {c_ref / c_ker:.1f}x cheaper (alone, on the run's samples)")
     print(f"    naive wall time           {naive_k_in_rhs:.3f} s inside the kernel rhs, "
           f"{t_naive_k_timed - naive_k_in_rhs:.3f} s in the loop and its log (instrumented "

@@ -437,3 +437,24 @@ def test_grid_bound_nodes_in_chunks_match_one_pass(circle):
     a, b = EL.node_bounds(m, s1, y1, e, 1 / 300)
     a_ref, b_ref = EL.bound_terms(m, *E.kinematic_terms(law, s1, y1, e, 1 / 300)[1:])
     assert np.array_equal(a, a_ref) and np.array_equal(b, b_ref)
+
+
+def test_grid_bound_non_finite_node_is_no_bound(circle, monkeypatch):
+    """A NaN that reaches a kept cell makes the grid bound +inf (nothing certified), never
+    a silently smaller bound (np.argmax picks the NaN and ``NaN > b`` is False: review)."""
+    c = circle
+    m = E._model(c["design"], c["ves"], c["law"], c["al"])
+    level = 10.0  # [m^2]; the grid is scaled to the level set, any level will do
+    good, _ = EL._grid_bound(m, level, 1 / 300, 11)
+    assert np.isfinite(good).all() and (good > 0).all()
+    real = EL.node_bounds
+
+    def spoiled(*args):
+        a, b = real(*args)
+        a = a.copy()
+        a[:: max(1, len(a) // 50)] = np.nan  # 2 % of the nodes a kept cell reads
+        return a, b
+
+    monkeypatch.setattr(EL, "node_bounds", spoiled)
+    bad, share = EL._grid_bound(m, level, 1 / 300, 11)
+    assert np.isinf(bad).all() and (share == 1.0).all()

@@ -48,6 +48,16 @@ def test_c2_margin_and_solution_agree_with_picos(name, config_design):
         assert r1.status == r0.status
         assert np.trace(r1.Y) == pytest.approx(np.trace(r0.Y), rel=TOL)
         assert r1.bound == pytest.approx(r0.bound, rel=TOL)
+        # the solution itself, not only the objective: a gain W given to the wrong
+        # vertices leaves the optimal values alone and moves W (review mutation)
+        _same_arrays(r1.Y, r0.Y)
+        _same_arrays(r1.W, r0.W)
+
+
+def _same_arrays(got, ref):
+    """The direct form's solution against picos's, to :data:`TOL` of its scale."""
+    assert got is not None and ref is not None and np.shape(got) == np.shape(ref)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=TOL * max(1.0, np.abs(ref).max()))
 
 
 @pytest.mark.parametrize("name", STANDARD)
@@ -64,6 +74,7 @@ def test_c3_and_common_lyapunov_agree_with_picos(name, config_design):
     k1 = lmi_direct.solve_c3(PF, kc.b1, kc.b2, kc.b3, d.mu, d.margin)
     assert k1.status == k0.status
     assert np.trace(k1.Kz) == pytest.approx(np.trace(k0.Kz), rel=TOL)
+    _same_arrays(k1.Kz, k0.Kz)
     if model.vessel.thrusters is None:
         return
     mo = lag.vertex_models(design, model.vessel)
@@ -79,6 +90,7 @@ def test_c3_and_common_lyapunov_agree_with_picos(name, config_design):
     assert st1 == st0 and X0 is not None and X1 is not None
     lam = np.linalg.eigvalsh
     assert lam(X1)[-1] == pytest.approx(lam(X0)[-1], rel=TOL)  # the objective t
+    _same_arrays(X1, X0)
 
 
 def _mutated_margin(A_s, B_s, p_index, alpha, box_s, bound):

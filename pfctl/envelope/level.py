@@ -317,9 +317,16 @@ def _grid_bound(m: _Model, c: float, kappa: float, n: int):
         rho = np.sqrt(np.maximum(c * (1.0 - d2), 0.0) / mu)[..., None]
         total = (Acell[0] + rho * bcell[0])[d2 < 1.0]
         margin = (Acell[1] + rho * bcell[1])[d2 < 1.0]
+        # a non-finite value that reaches a kept cell (an overflow, or a node the
+        # selection above missed) bounds nothing: +inf, never dropped by argmax's NaN
+        bad = ~(np.isfinite(total) & np.isfinite(margin))
+        total, margin = np.where(bad, np.inf, total), np.where(bad, np.inf, margin)
         idx = (np.argmax(total, axis=0), np.arange(total.shape[1]))
         better = total[idx] > out_b
-        out_share = np.where(better, margin[idx] / np.maximum(total[idx], 1e-300), out_share)
+        with np.errstate(invalid="ignore"):  # inf / inf where the bound is +inf
+            share = np.where(np.isinf(total[idx]), 1.0,
+                             margin[idx] / np.maximum(total[idx], 1e-300))
+        out_share = np.where(better, share, out_share)
         out_b = np.where(better, total[idx], out_b)
     return out_b, out_share
 
