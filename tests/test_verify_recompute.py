@@ -270,7 +270,7 @@ def test_tau_max_below_capacity_is_enforced(circle):
     spec, d, _ = workflows.load_run_design(circle)
     cap = vessel_mod.from_spec(spec.vessel).tau_max
     tr = simulate(spec, d)  # the run the thrusters deliver
-    low = unchecked(spec, tau_max=(0.2 * cap).tolist())
+    low = unchecked(spec, tau_max=tuple((0.2 * cap).tolist()))
     perf = {c.name: c for c in verify_run(low, d, tr.data, tr.attrs)}["performance"]
     assert perf.status == "fail"
     assert perf.detail["peak_force_over_capacity"] > 1.5  # against the spec's tau_max
