@@ -182,3 +182,115 @@ def test_peak_gains_of_a_mimo_system_against_direct_quadrature():
         a = np.column_stack([np.linalg.norm(h[:, gr], axis=1) for gr in groups])
         ref = np.trapezoid(a, ts, axis=0)
         assert g == pytest.approx(ref, rel=2e-4)
+
+
+def _old_transient(A, delta0, duration):
+    """The reference: the tail bound's transient as it was computed per run (powers of
+    E applied to delta(t0) one block at a time)."""
+    from scipy.linalg import expm
+
+    n, m = 2000, 50
+    E = expm(A * (duration / n))
+    Ek = np.empty((m, 6))
+    Ek[0] = delta0
+    for k in range(1, m):
+        Ek[k] = E @ Ek[k - 1]
+    Em = np.linalg.matrix_power(E, m)
+    y = np.empty((n // m + 1, 6))
+    y[0] = np.eye(6)[1]
+    for b in range(1, len(y)):
+        y[b] = y[b - 1] @ Em
+    return float(max(np.abs(y[:-1] @ Ek.T).max(), abs(y[-1] @ delta0)))
+
+
+def test_one_linearization_per_path_segment(circle_design):
+    """path_jacobian: error_jacobian at the middle of the path's first segment of that
+    curvature, bitwise, whatever run asks (two start points, the same A), computed once
+    per loop; at the run's own point the Jacobian differs only at round-off, and the
+    first-order gains by the quadrature's sensitivity to it (< 1e-4), not more."""
+    from pfctl.io.hdf5 import read_design
+    from pfctl.io.yamlspec import load_spec
+    from pfctl.verify.linear_bound import (
+        linearization_point,
+        nominal_loop,
+        path_jacobian,
+        peak_gains,
+    )
+
+    from conftest import CIRCLE
+
+    design, _ = read_design(circle_design / "design.h5")
+    spec, _ = load_spec(CIRCLE)
+    loop = nominal_loop(spec, design)
+    kap = float(np.round(loop.path.k[0], 12))
+    s_mid = linearization_point(loop.path, kap, 13.7)
+    assert s_mid == pytest.approx(0.5 * loop.path.length, rel=1e-15)
+    A, B, xi0 = path_jacobian(loop, kap, 13.7)
+    A2, B2, _ = path_jacobian(loop, kap, 1234.5)
+    assert A2 is A and B2 is B  # remembered
+    A_ref, B_ref, xi0_ref = error_jacobian(loop, s_mid)
+    assert np.array_equal(A, A_ref) and np.array_equal(B, B_ref)
+    assert np.array_equal(xi0, xi0_ref)
+    assert linearization_point(loop.path, kap + 1.0, 13.7) == 13.7  # no such segment
+    groups = [[0], [1], [2], [3, 4]]
+    for s_run in (13.7, 1234.5):
+        A_run, B_run, _ = error_jacobian(loop, s_run)
+        assert np.abs(A_run - A).max() <= 1e-8 * np.abs(A).max()
+        g_run, g = peak_gains(A_run, B_run, groups), peak_gains(A, B, groups)
+        assert np.all(np.abs(g_run / g - 1) < 1e-4)
+
+
+def test_linearization_point_on_lines_and_arcs():
+    """On a path of lines and arcs each curvature is linearized in its first segment."""
+    from pfctl.paths import Path
+
+    p = Path(s0=np.array([0.0, 100.0, 150.0, 250.0]), seg_len=np.array([100.0, 50.0,
+             100.0, 50.0]), x0=np.zeros(4), y0=np.zeros(4), h0=np.zeros(4),
+             k=np.array([0.0, 0.02, 0.0, 0.02]), closed=False)
+    from pfctl.verify.linear_bound import linearization_point
+
+    assert linearization_point(p, 0.0, 170.0) == 50.0
+    assert linearization_point(p, 0.02, 260.0) == 125.0
+    assert p.curvature(125.0) == 0.02 and p.curvature(50.0) == 0.0
+
+
+def test_transient_rows_give_the_sequential_transient(circle_design):
+    """The cached rows e_y1^T E^i give the transient of the per-run computation they
+    replace to round-off, on random tail starts; a wrong row (a mutation) is seen."""
+    from pfctl.io.hdf5 import read_design
+    from pfctl.io.yamlspec import load_spec
+    from pfctl.verify.linear_bound import (
+        TRANSIENT_TIMES,
+        _transient_rows,
+        nominal_loop,
+        path_jacobian,
+    )
+
+    from conftest import CIRCLE
+
+    design, _ = read_design(circle_design / "design.h5")
+    spec, _ = load_spec(CIRCLE)
+    loop = nominal_loop(spec, design)
+    A = path_jacobian(loop, float(np.round(loop.path.k[0], 12)), 0.0)[0]
+    rng = np.random.default_rng(7)
+    for duration in (100.0, 137.25):
+        R = _transient_rows(A.tobytes(), 6, duration / TRANSIENT_TIMES)
+        assert R.shape == (TRANSIENT_TIMES + 1, 6)
+        for _ in range(5):
+            delta0 = rng.normal(size=6) * np.array([5.0, 5.0, 0.05, 0.1, 0.1, 0.01])
+            ref = _old_transient(A, delta0, duration)
+            assert float(np.abs(R @ delta0).max()) == pytest.approx(ref, rel=1e-12)
+        other = _transient_rows(A.tobytes(), 6, duration / TRANSIENT_TIMES, row=0)
+        assert not np.allclose(other, R)
+
+
+def test_cached_gains_are_not_shared_mutable():
+    """peak_gains hands out a copy of its remembered gains: editing it changes nothing."""
+    from pfctl.verify.linear_bound import peak_gains
+
+    A = np.array([[-0.3, 1.0], [-0.5, -0.4]])
+    B = np.eye(2)
+    g = peak_gains(A, B, [[0], [1]])
+    ref = g.copy()
+    g[:] = 0.0
+    assert np.array_equal(peak_gains(A, B, [[0], [1]]), ref)

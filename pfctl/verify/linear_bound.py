@@ -105,9 +105,18 @@ def peak_gains(A, B, groups, row: int = 1) -> np.ndarray:
     """``int_0^inf |e_row^T exp(A t) B_g| dt`` per group ``g`` of input columns (2-norm
     within a group): the peak-to-peak (L1) gain of a stable linear system,
     ``sup |y| <= sum_g gain_g sup |w_g|``, tight for a constant input whenever the impulse
-    response keeps its sign; inf if ``A`` is not Hurwitz."""
-    A = np.asarray(A, float)
-    pw = _powers(A.tobytes(), A.shape[0], row)
+    response keeps its sign; inf if ``A`` is not Hurwitz. Remembered for the last few
+    ``(A, B, groups, row)`` (by their bytes: the same numbers as computing them again)."""
+    A, B = np.asarray(A, float), np.asarray(B, float)
+    return np.array(_gains(A.tobytes(), A.shape[0], B.tobytes(), B.shape[1],
+                           tuple(tuple(int(j) for j in g) for g in groups), int(row)))
+
+
+@functools.lru_cache(maxsize=16)
+def _gains(A_bytes: bytes, n_x: int, B_bytes: bytes, n_w: int, groups: tuple,
+           row: int) -> np.ndarray:
+    B = np.frombuffer(B_bytes, float).reshape(n_x, n_w)
+    pw = _powers(A_bytes, n_x, row)
     if pw is None:
         return np.full(B.shape[1], np.inf)
     dt, E, rows, m = pw
@@ -116,15 +125,85 @@ def peak_gains(A, B, groups, row: int = 1) -> np.ndarray:
     for k in range(1, m):
         EkB[k] = E @ EkB[k - 1]
     # vals[b, k, j] = rows[b] . EkB[k, :, j]: one gemm (einsum's loop took 30x longer)
-    vals = (rows[:-1] @ EkB.transpose(1, 0, 2).reshape(A.shape[0], -1)).reshape(
-        -1, B.shape[1])
+    vals = (rows[:-1] @ EkB.transpose(1, 0, 2).reshape(n_x, -1)).reshape(-1, B.shape[1])
     vals = np.vstack([vals, rows[-1] @ B])
     # the 2-norm of each group, as np.linalg.norm(vals[:, g], axis=1) computes it
     # (sqrt of the sum of squares; one square per element), without its per-call overhead
     sq = vals * vals
-    a = np.column_stack([np.sqrt(sq[:, g[0]]) if len(g) == 1 else
-                         np.sqrt(np.add.reduce(sq[:, g], axis=1)) for g in groups])
-    return dt * (a[1:-1].sum(axis=0) + 0.5 * (a[0] + a[-1]))
+    a = np.column_stack([np.sqrt(sq[:, list(g)[0]]) if len(g) == 1 else
+                         np.sqrt(np.add.reduce(sq[:, list(g)], axis=1)) for g in groups])
+    out = dt * (a[1:-1].sum(axis=0) + 0.5 * (a[0] + a[-1]))
+    out.flags.writeable = False
+    return out
+
+
+_JACOBIANS: dict = {}
+"""(id(loop), kappa) -> (loop, (A, B, xi0)): :func:`path_jacobian` of the last loops."""
+
+
+def linearization_point(path, kappa: float, s_run: float) -> float:
+    """Where the error dynamics at curvature ``kappa`` [1/m] are linearized: the middle
+    of the path's first segment of that curvature (``kappa`` rounded to 1e-12, as the
+    bounds group curvatures), or ``s_run`` [m] if no segment has it. On a segment of
+    constant curvature the error dynamics are autonomous (docs/theory.md sec. 6.5a), so
+    every point of it gives the same linearization; a fixed one gives every run of a
+    path the same ``A`` to the last bit (not a round-off apart from run to run)."""
+    k = np.round(np.asarray(path.k, float), 12)
+    i = np.flatnonzero(k == float(kappa))
+    if not i.size:
+        return float(s_run)
+    return float(path.s0[i[0]] + 0.5 * path.seg_len[i[0]])
+
+
+def path_jacobian(loop, kappa: float, s_run: float):
+    """:func:`error_jacobian` at :func:`linearization_point`: ``(A, B, xi0)``, computed
+    once per loop and curvature (the loop is immutable; remembered for the last few)."""
+    key = (id(loop), float(kappa))
+    hit = _JACOBIANS.get(key)
+    if hit is not None and hit[0] is loop:
+        return hit[1]
+    if len(_JACOBIANS) >= 16:
+        _JACOBIANS.clear()
+    jac = error_jacobian(loop, linearization_point(loop.path, kappa, s_run))
+    for a in jac:
+        a.flags.writeable = False
+    _JACOBIANS[key] = (loop, jac)
+    return jac
+
+
+@functools.lru_cache(maxsize=8)
+def _hurwitz(A_bytes: bytes, n_x: int) -> bool:
+    A = np.frombuffer(A_bytes, float).reshape(n_x, n_x)
+    return bool(np.linalg.eigvals(A).real.max() < 0)
+
+
+TRANSIENT_TIMES = 2000
+"""The tail bound's transient is the largest ``|e_y1^T e^{A s} delta(t0)|`` over this
+many steps (plus one) of the tail."""
+
+
+@functools.lru_cache(maxsize=8)
+def _transient_rows(A_bytes: bytes, n_x: int, dt: float, row: int = 1) -> np.ndarray:
+    """``R[i] = e_row^T E^i``, ``E = expm(A dt)``, ``i = 0..TRANSIENT_TIMES`` (built by
+    blocks of powers: ``e_row^T E^(m b)`` times ``E^k``, ``k < m``), so that the transient
+    of a run is ``max |R delta(t0)|``, one product. Cached on ``A``'s bytes and ``dt``."""
+    from scipy.linalg import expm
+
+    A = np.frombuffer(A_bytes, float).reshape(n_x, n_x)
+    n, m = TRANSIENT_TIMES, 50
+    E = expm(A * dt)
+    Ek = np.empty((m, n_x, n_x))  # E^k, k < m
+    Ek[0] = np.eye(n_x)
+    for k in range(1, m):
+        Ek[k] = E @ Ek[k - 1]
+    Em = np.linalg.matrix_power(E, m)
+    y = np.empty((n // m + 1, n_x))  # e_row^T E^(m b)
+    y[0] = np.eye(n_x)[row]
+    for b in range(1, len(y)):
+        y[b] = y[b - 1] @ Em
+    R = np.vstack([(y[:-1] @ Ek).reshape(-1, n_x), y[-1:]])
+    R.flags.writeable = False
+    return R
 
 
 TAIL_FRACTION = 0.25
@@ -173,12 +252,14 @@ def linear_ultimate_bound(spec, design, sim: dict, d: np.ndarray, ok: np.ndarray
     """First-order (linearized) ultimate bound on ``|y1|`` (docs/theory.md sec. 6.5a).
 
     On each segment curvature met by the run, the error dynamics of the nominal closed
-    loop are linearized at the path (:func:`error_jacobian`); with the peak-to-peak gains
-    ``g_j`` of :func:`peak_gains`, ``limsup |y1| <= sum_j g_j max|d_j| + g_c |V_c|``, with
-    ``d`` the acceleration mismatch measured on the run's tail (last quarter, unsaturated
-    samples) and ``V_c`` the current. Valid to first order in the errors; a posteriori in
-    ``d``. Returns the bound [m], the gains and the tail maxima, and the a posteriori
-    tail bound of :func:`tail_bound` (``y1_tail_bound``) with the observed ``tail_abs_y1``.
+    loop are linearized at the path (:func:`path_jacobian`: at a fixed point of the
+    path's segment of that curvature, the same ``A`` for every run of the path); with
+    the peak-to-peak gains ``g_j`` of :func:`peak_gains`,
+    ``limsup |y1| <= sum_j g_j max|d_j| + g_c |V_c|``, with ``d`` the acceleration
+    mismatch measured on the run's tail (last quarter, unsaturated samples) and ``V_c``
+    the current. Valid to first order in the errors; a posteriori in ``d``. Returns the
+    bound [m], the gains and the tail maxima, and the a posteriori tail bound of
+    :func:`tail_bound` (``y1_tail_bound``) with the observed ``tail_abs_y1``.
     """
     loop = nominal_loop(spec, design)
     ves, path = loop.vessel, loop.path
@@ -193,7 +274,7 @@ def linear_ultimate_bound(spec, design, sim: dict, d: np.ndarray, ok: np.ndarray
     _, first = np.unique(np.round(kap, 12), return_index=True)
     bound, gains, jac = 0.0, [], {}
     for i in first:
-        A, B, xi0 = error_jacobian(loop, float(s_all[i]))
+        A, B, xi0 = path_jacobian(loop, float(np.round(kap[i], 12)), float(s_all[i]))
         jac[float(np.round(kap[i], 12))] = (A, xi0)
         g = peak_gains(A, B, [[0], [1], [2], [3, 4]])
         gains.append(g.tolist())
@@ -228,10 +309,9 @@ def tail_bound(loop, spec, sim: dict, d: np.ndarray, tail: np.ndarray, ves,
     nonlinear remainder ``f(xi) - A delta`` of the nominal loop and the external part
     (``d``, current); both are evaluated on the samples, hence a posteriori. Needs a tail
     on one curvature; else ``{}``. ``jacobians``: ``{kappa: (A, xi0)}`` already computed
-    (:func:`error_jacobian` at that curvature).
+    (else :func:`path_jacobian` at that curvature). The bound holds for any ``A``
+    (``w`` is defined by it), so the linearization point is free.
     """
-    from scipy.linalg import expm
-
     idx = np.flatnonzero(tail)
     path = loop.path
     s = np.asarray(sim["s"], float)[idx]
@@ -240,9 +320,8 @@ def tail_bound(loop, spec, sim: dict, d: np.ndarray, tail: np.ndarray, ves,
         return {}
     s0 = float(s[0])
     known = (jacobians or {}).get(float(kap[0]))
-    A, xi0 = known if known is not None else error_jacobian(loop, s0)[::2]
-    ev = np.linalg.eigvals(A)
-    if ev.real.max() >= 0:
+    A, xi0 = known if known is not None else path_jacobian(loop, float(kap[0]), s0)[::2]
+    if not _hurwitz(A.tobytes(), A.shape[0]):
         return {}
     err = np.asarray(sim["errors"], float)[idx]
     nu = np.asarray(sim["nu"], float)[idx]
@@ -266,19 +345,9 @@ def tail_bound(loop, spec, sim: dict, d: np.ndarray, tail: np.ndarray, ves,
     g = peak_gains(A, np.eye(6), [[j] for j in range(6)])
     forced = float(g @ np.abs(w).max(axis=0))
     t = np.asarray(sim["t"], float)[idx]
-    # transient: max over 2001 times of |e_y1^T e^{A s} delta(t0)|, by blocks of powers
-    n, m = 2000, 50
-    E = expm(A * ((t[-1] - t[0]) / n))
-    Ek = np.empty((m, 6))  # E^k delta0, k < m
-    Ek[0] = delta[0]
-    for k in range(1, m):
-        Ek[k] = E @ Ek[k - 1]
-    Em = np.linalg.matrix_power(E, m)
-    y = np.empty((n // m + 1, 6))  # e_y1^T E^(m b)
-    y[0] = np.eye(6)[1]
-    for b in range(1, len(y)):
-        y[b] = y[b - 1] @ Em
-    trans = float(max(np.abs(y[:-1] @ Ek.T).max(), abs(y[-1] @ delta[0])))
+    # transient: max over 2001 times of |e_y1^T e^{A s} delta(t0)|
+    R = _transient_rows(A.tobytes(), A.shape[0], float((t[-1] - t[0]) / TRANSIENT_TIMES))
+    trans = float(np.abs(R @ delta[0]).max())
     observed = float(np.abs(err[:, 1]).max())
     return {"y1_tail_bound": float(trans + forced), "y1_tail_transient": float(trans),
             "y1_tail_forced": forced, "tail_abs_y1": observed,
