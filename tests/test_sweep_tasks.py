@@ -164,3 +164,19 @@ def test_the_level_search_ships_the_envelope_verify_would_build(tmp_path):
     other = replace(stored, P=stored.P * 1.01)
     assert not tasks.adopt_envelope(other, specs[0], shipped)
     assert not tasks.adopt_envelope(synth, specs[0], shipped)  # no stored level
+
+
+def test_worker_warm_up_leaves_numba_to_the_warm_task():
+    """The pool initializer imports the task modules but not numba's compiled code (the
+    worker that takes the study's first design starts it sooner); warm_compiled loads
+    the compiled engine and the compiled residual search, which verify then uses."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom pfctl.sweep import tasks\ntasks.warm_up()\n"
+            "print('numba' in sys.modules)\ntasks.warm_compiled()\n"
+            "from pfctl.verify.residual_jit import active\nprint(active())\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    pytest.importorskip("numba")
+    assert out == ["False", "True"]

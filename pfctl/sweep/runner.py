@@ -29,6 +29,7 @@ from .tasks import (
     failure_metrics,
     synth_task,
     values_task,
+    warm_compiled,
 )
 
 KEEP_IN_MEMORY = 10_000
@@ -350,6 +351,8 @@ def run_study(study_path, out=None, workers: int | None = None,
                 kept.append(sc)
             if len(order) == 1 and sc.spec is not None:
                 run.prefetch(sc.design, sc.spec)
+                if executor.capacity > 1:  # a worker the design leaves idle loads it
+                    executor.submit(warm_compiled)
     except BaseException:
         executor.shutdown(wait=True, cancel_futures=True)
         raise

@@ -37,9 +37,21 @@ def simulate_many(specs: list[Spec], design) -> list:
 
 
 def warm_up() -> None:
-    """Import the modules a task needs, once per worker process (pool initializer)."""
-    from .. import ode_jit, simulate, verify  # noqa: F401
+    """Import the modules a task needs, once per worker process (pool initializer).
+
+    Not numba's compiled code (~0.4 s: :func:`warm_compiled`): the worker that takes the
+    study's first design would load it before the synthesis, on the study's critical
+    path. The runner sends :func:`warm_compiled` as a task after that design, so that the
+    other worker loads it meanwhile; a worker that has not run it loads the same code on
+    first use (the same numbers: the same compiled functions)."""
+    from .. import simulate, verify  # noqa: F401
     from ..design import synthesis  # noqa: F401
+
+
+def warm_compiled() -> None:
+    """Load the compiled sweep engine and the compiled residual search into this worker
+    (a task: see :func:`warm_up`)."""
+    from .. import ode_jit
     from ..verify import residual_jit
     from ..verify.lyapunov import residual_level
 
@@ -193,7 +205,8 @@ def scenario_metrics(spec: Spec, design, traj, design_checks, envelope: bool = T
     """
     from ..verify import FAIL, overall, verify_run
 
-    checks = verify_run(_coarse(spec), design, traj.data, traj.attrs, run_only=True,
+    attrs = traj.attrs  # a property that builds a new mapping at every access
+    checks = verify_run(_coarse(spec), design, traj.data, attrs, run_only=True,
                         trusted=True, envelope=envelope)
     names = {c.name for c in design_checks}
     checks = list(design_checks) + [c for c in checks if c.name not in names]
@@ -215,7 +228,7 @@ def scenario_metrics(spec: Spec, design, traj, design_checks, envelope: bool = T
     if V1dot.size and np.all(np.isfinite(V1dot)):
         scale = float(np.max(np.abs(V1dot)))
         margin = float(-np.max(V1dot) / scale) if scale > 0 else 0.0
-    return dict(status=traj.attrs["status"], reason=traj.attrs["message"],
+    return dict(status=attrs["status"], reason=attrs["message"],
                 final_abs_y1=perf["final_abs_y1"], rms_y1=perf["rms_y1"],
                 steady_abs_y1=steady_abs_y1(data["t"], y1),
                 capture_time=capture_time(data["t"], y1),
@@ -227,7 +240,7 @@ def scenario_metrics(spec: Spec, design, traj, design_checks, envelope: bool = T
                 verify_status=overall(checks),
                 failed_check=next((c.name for c in checks if c.status == FAIL), None),
                 t_end=float(data["t"][-1]) if len(data["t"])
-                else 0.0, nfev=int(traj.attrs.get("integrator_nfev", 0)))
+                else 0.0, nfev=int(attrs.get("integrator_nfev", 0)))
 
 
 def failure_metrics(status: str, reason: str) -> dict:
@@ -253,7 +266,7 @@ def chunk_task(specs: list[Spec], design, defer_envelope: bool = False):
     memo: dict[str, list] = {}
 
     def dchecks(spec):
-        key = canonical_json([spec.model_dump(mode="json")[k] for k in
+        key = canonical_json([getattr(spec, k).model_dump(mode="json") for k in
                               ("guidance", "verify", "vessel", "path")])
         if key not in memo:
             memo[key] = verify_run(spec, design)
