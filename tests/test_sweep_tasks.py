@@ -180,3 +180,39 @@ def test_worker_warm_up_leaves_numba_to_the_warm_task():
                          check=True).stdout.split()
     pytest.importorskip("numba")
     assert out == ["False", "True"]
+
+
+@pytest.mark.slow
+def test_prefetched_tail_flows_are_the_per_run_flows():
+    """A chunk evaluates the nominal flow at its runs' tails in one batch: each run's rows
+    are the ones error_flow gives it alone, to the bit, and the chunk's rows (which use
+    them) equal one scenario_metrics per run without the batch."""
+    import numpy as np
+
+    from pfctl.design.synthesis import synthesize
+    from pfctl.verify import linear_bound as lb
+    from pfctl.verify import verify_run
+
+    _, _, specs = _short_mc(3)
+    d = synthesize(specs[0])
+    trs = tasks.simulate_many(specs, d)  # the engine chunk_task runs
+    loop = lb.nominal_loop(specs[0], d)
+    runs = []
+    for tr in trs:
+        inp = lb.tail_inputs(loop, tr.data, lb.tail_mask(tr["t"]))
+        assert inp is not None
+        runs.append((inp[2], inp[8]))
+    assert len({s0 for s0, _ in runs}) == 3  # three targets in one evaluation
+    lb.prefetch_tail_flows(loop, runs)
+    for s0, xi in runs:
+        got = lb._TAIL_FLOWS[(id(loop), s0, xi.tobytes())][1]
+        ref = lb.error_flow(loop, s0)(xi, np.zeros((len(xi), 5)))
+        assert np.array_equal(got, ref)
+    rows = tasks.chunk_task(specs, d)
+    assert not lb._TAIL_FLOWS  # each taken once
+    dchecks = verify_run(specs[0], d)
+    for s, tr, row in zip(specs, trs, rows):
+        lb._TAIL_FLOWS.clear()
+        alone = sweep.scenario_metrics(s, d, tr, dchecks)
+        assert row["y1_tail_bound"] is not None
+        assert row == alone

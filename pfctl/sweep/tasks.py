@@ -281,6 +281,7 @@ def chunk_task(specs: list[Spec], design, defer_envelope: bool = False):
                 trajs.append(simulate(s, design))
             except Exception as exc:  # noqa: BLE001
                 trajs.append(exc)
+    _prefetch_tails(specs, design, trajs)
     out: list[dict] = []
     inputs: list[dict | None] = []
     for s, tr in zip(specs, trajs):
@@ -298,6 +299,32 @@ def chunk_task(specs: list[Spec], design, defer_envelope: bool = False):
             inputs[-1] = dict({k: tr[k] for k in ENVELOPE_SIGNALS},
                               s_start=float(tr["s"][0]) if len(tr["s"]) else None)
     return (out, inputs) if defer_envelope else out
+
+
+def _prefetch_tails(specs: list[Spec], design, trajs: list) -> None:
+    """The nominal flow at the tails of a chunk's runs in one evaluation of the loop
+    (:func:`pfctl.verify.linear_bound.prefetch_tail_flows`), for the tail bound of each
+    run's verify (which takes exactly these rows, or evaluates its own inputs): the
+    continuous ``feedforward`` runs of the chunk's one nominal loop."""
+    from ..verify.linear_bound import nominal_loop, prefetch_tail_flows, tail_inputs, tail_mask
+
+    loop, runs = None, []
+    for s, tr in zip(specs, trajs):
+        if (isinstance(tr, Exception) or s.simulation.law != "feedforward"
+                or s.simulation.sample_time > 0 or len(tr["t"]) < 2):
+            continue
+        try:
+            lp = nominal_loop(s, design)
+            if loop is not None and lp is not loop:
+                continue
+            inp = tail_inputs(lp, tr.data, tail_mask(tr["t"]))
+        except Exception:  # noqa: BLE001 - verify meets it and reports it
+            continue
+        loop = lp
+        if inp is not None:
+            runs.append((inp[2], inp[8]))
+    if loop is not None:
+        prefetch_tail_flows(loop, runs)
 
 
 def finish_envelope(spec: Spec, design, row: dict, run: dict | None) -> dict:

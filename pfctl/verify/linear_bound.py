@@ -23,26 +23,71 @@ def error_flow(loop, s0: float):
     acceleration added to ``nu_dot`` and a current in the path frame added to
     ``(s1_dot, y1_dot)``. On a segment of constant curvature the rates do not depend on
     where the target is (the error dynamics are autonomous) -> (k, 6)."""
-    path = loop.path
-    pc, psic = np.asarray(path.point(s0), float), float(path.heading(s0))
-    c, sn = np.cos(psic), np.sin(psic)
+    frame = _frame(loop.path, s0)
 
     def f(xi, w):
         xi, w = np.atleast_2d(xi), np.atleast_2d(w)
-        X = np.zeros((len(xi), loop.n_states))
-        X[:, 0] = pc[0] + c * xi[:, 0] - sn * xi[:, 1]
-        X[:, 1] = pc[1] + sn * xi[:, 0] + c * xi[:, 1]
-        X[:, 2] = psic + xi[:, 2]
-        X[:, 3:6] = xi[:, 3:6]
-        X[:, 6] = s0
-        sig = loop.evaluate(0.0, X)
-        vc = w[:, 3:5]
-        sig["eta_dot"] = sig["eta_dot"] + np.column_stack(
-            [c * vc[:, 0] - sn * vc[:, 1], sn * vc[:, 0] + c * vc[:, 1], 0.0 * vc[:, 0]])
-        r = np.column_stack(loop.error_rates(sig))
-        return np.concatenate([r, sig["nu_dot"] + w[:, :3]], axis=1)
+        return _flow(loop, frame, xi, w)
 
     return f
+
+
+def _frame(path, s0: float) -> tuple:
+    """The path point, heading and its cos, sin at ``s0`` [m] (scalars)."""
+    pc, psic = np.asarray(path.point(s0), float), float(path.heading(s0))
+    return pc[0], pc[1], psic, np.cos(psic), np.sin(psic), s0
+
+
+def _flow(loop, frame: tuple, xi: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """:func:`error_flow`'s rows; ``frame`` (:func:`_frame`) scalars, or per-row arrays
+    of them (rows of several targets in one evaluation of the loop: each row's numbers
+    are the ones its own target gives, the loop's rows being computed on their own)."""
+    px, py, psic, c, sn, s0 = frame
+    X = np.zeros((len(xi), loop.n_states))
+    X[:, 0] = px + c * xi[:, 0] - sn * xi[:, 1]
+    X[:, 1] = py + sn * xi[:, 0] + c * xi[:, 1]
+    X[:, 2] = psic + xi[:, 2]
+    X[:, 3:6] = xi[:, 3:6]
+    X[:, 6] = s0
+    sig = loop.evaluate(0.0, X)
+    vc = w[:, 3:5]
+    sig["eta_dot"] = sig["eta_dot"] + np.column_stack(
+        [c * vc[:, 0] - sn * vc[:, 1], sn * vc[:, 0] + c * vc[:, 1], 0.0 * vc[:, 0]])
+    r = np.column_stack(loop.error_rates(sig))
+    return np.concatenate([r, sig["nu_dot"] + w[:, :3]], axis=1)
+
+
+_TAIL_FLOWS: dict = {}
+"""(id(loop), s0, xi bytes) -> (loop, rows): the nominal flow at the tails of a chunk's
+runs, evaluated together (:func:`prefetch_tail_flows`), each taken once by
+:func:`tail_bound`."""
+
+
+def prefetch_tail_flows(loop, runs: list[tuple[float, np.ndarray]]) -> None:
+    """Evaluate ``error_flow(loop, s0)(xi, 0)`` for every ``(s0, xi)`` of ``runs`` in one
+    evaluation of the loop (a sweep's chunk: one call instead of one per run, ~1 ms of
+    overhead each) and remember the rows until :func:`tail_bound` asks for exactly these
+    inputs (same loop, ``s0`` and ``xi`` to the bit; any other input is evaluated there
+    as before). Replaces what was remembered before."""
+    _TAIL_FLOWS.clear()
+    runs = [(float(s0), np.ascontiguousarray(xi, float)) for s0, xi in runs if len(xi)]
+    if not runs:
+        return
+    frames = [_frame(loop.path, s0) for s0, _ in runs]
+    counts = [len(xi) for _, xi in runs]
+    rows = tuple(np.repeat(np.array([fr[j] for fr in frames], float), counts)
+                 for j in range(6))
+    xi_all = np.concatenate([xi for _, xi in runs])
+    F = _flow(loop, rows, xi_all, np.zeros((len(xi_all), 5)))
+    for (s0, xi), part in zip(runs, np.split(F, np.cumsum(counts)[:-1])):
+        _TAIL_FLOWS[(id(loop), s0, xi.tobytes())] = (loop, part)
+
+
+def _tail_flow(loop, s0: float, xi_w: np.ndarray) -> np.ndarray:
+    hit = _TAIL_FLOWS.pop((id(loop), s0, np.ascontiguousarray(xi_w).tobytes()), None)
+    if hit is not None and hit[0] is loop:
+        return hit[1]
+    return error_flow(loop, s0)(xi_w, np.zeros((len(xi_w), 5)))
 
 
 def error_jacobian(loop, s0: float, h=None):
@@ -286,9 +331,36 @@ def linear_ultimate_bound(spec, design, sim: dict, d: np.ndarray, ok: np.ndarray
         # sampled run holds it between samples, so the a posteriori bound is not offered.
         out["y1_tail_bound_note"] = "not computed for a sampled-data run (held s_dot)"
         return out
-    whole_tail = t >= t[-1] - TAIL_FRACTION * (t[-1] - t[0])
-    out.update(tail_bound(loop, spec, sim, d, whole_tail, ves, design.p_range, jac))
+    out.update(tail_bound(loop, spec, sim, d, tail_mask(t), ves, design.p_range, jac))
     return out
+
+
+def tail_inputs(loop, sim: dict, tail: np.ndarray, jacobians: dict | None = None):
+    """What :func:`tail_bound` evaluates the nominal flow at: ``(idx, s, s0, A, xi0, err,
+    nu, delta, xi_w)`` of the tail samples ``tail`` (a mask), or None where the bound is
+    not offered (fewer than two samples, more than one curvature, ``A`` not Hurwitz)."""
+    idx = np.flatnonzero(tail)
+    s = np.asarray(sim["s"], float)[idx]
+    kap = np.round(np.asarray(loop.path.curvature(s), float), 12)
+    if idx.size < 2 or np.unique(kap).size != 1:
+        return None
+    s0 = float(s[0])
+    known = (jacobians or {}).get(float(kap[0]))
+    A, xi0 = known if known is not None else path_jacobian(loop, float(kap[0]), s0)[::2]
+    if not _hurwitz(A.tobytes(), A.shape[0]):
+        return None
+    err = np.asarray(sim["errors"], float)[idx]
+    nu = np.asarray(sim["nu"], float)[idx]
+    xi = np.column_stack([err[:, :3], nu])
+    delta = xi - xi0
+    delta[:, 2] = (delta[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    return idx, s, s0, A, xi0, err, nu, delta, xi0 + delta
+
+
+def tail_mask(t) -> np.ndarray:
+    """The run's tail: its last :data:`TAIL_FRACTION` (a mask of the samples ``t``)."""
+    t = np.asarray(t, float)
+    return t >= t[-1] - TAIL_FRACTION * (t[-1] - t[0])
 
 
 def tail_bound(loop, spec, sim: dict, d: np.ndarray, tail: np.ndarray, ves,
@@ -312,24 +384,12 @@ def tail_bound(loop, spec, sim: dict, d: np.ndarray, tail: np.ndarray, ves,
     (else :func:`path_jacobian` at that curvature). The bound holds for any ``A``
     (``w`` is defined by it), so the linearization point is free.
     """
-    idx = np.flatnonzero(tail)
+    inp = tail_inputs(loop, sim, tail, jacobians)
+    if inp is None:
+        return {}
+    idx, s, s0, A, xi0, err, nu, delta, xi_w = inp
     path = loop.path
-    s = np.asarray(sim["s"], float)[idx]
-    kap = np.round(np.asarray(path.curvature(s), float), 12)
-    if idx.size < 2 or np.unique(kap).size != 1:
-        return {}
-    s0 = float(s[0])
-    known = (jacobians or {}).get(float(kap[0]))
-    A, xi0 = known if known is not None else path_jacobian(loop, float(kap[0]), s0)[::2]
-    if not _hurwitz(A.tobytes(), A.shape[0]):
-        return {}
-    err = np.asarray(sim["errors"], float)[idx]
-    nu = np.asarray(sim["nu"], float)[idx]
-    xi = np.column_stack([err[:, :3], nu])
-    delta = xi - xi0
-    delta[:, 2] = (delta[:, 2] + np.pi) % (2 * np.pi) - np.pi
-    xi_w = xi0 + delta
-    f_nom = error_flow(loop, s0)(xi_w, np.zeros((len(idx), 5)))
+    f_nom = _tail_flow(loop, s0, xi_w)
     cur = spec.simulation.plant.current
     Vc = cur.speed * np.array([np.cos(cur.direction), np.sin(cur.direction)])
     psi_c = np.asarray(path.heading(s), float)
