@@ -351,7 +351,7 @@ def run_study(study_path, out=None, workers: int | None = None,
                 kept.append(sc)
             if len(order) == 1 and sc.spec is not None:
                 run.prefetch(sc.design, sc.spec)
-                if executor.capacity > 1:  # a worker the design leaves idle loads it
+                if getattr(executor, "capacity", 1) > 1:  # an idle worker loads it
                     executor.submit(warm_compiled)
     except BaseException:
         executor.shutdown(wait=True, cancel_futures=True)
