@@ -146,7 +146,7 @@ def mismatch_samples(spec, sim: dict, P: np.ndarray, p_range, d=None) -> np.ndar
     return np.linalg.norm(d @ Ph.T, axis=1)
 
 
-def mismatch_vectors(spec, sim: dict, p_range) -> np.ndarray:
+def mismatch_vectors(spec, sim: dict, p_range, vessel=None) -> np.ndarray:
     """``d = nu_dot_plant(tau) - nu_dot_model(tau_cmd)`` at every sample (n, 3)
     [m/s^2, m/s^2, rad/s^2].
 
@@ -157,10 +157,12 @@ def mismatch_vectors(spec, sim: dict, p_range) -> np.ndarray:
     (for the truth plant at nominal scales only the surge row ``-(M22 v + M23 r) r / M11``
     and the clipping error, docs/theory.md sec. 6.5) and the thruster lag
     ``M^-1 (tau - tau_cmd)`` (sec. 6.9). Zero for the nominal plant with ideal actuators.
+    ``vessel``: the controller's vessel of ``spec.vessel`` if already built (the same
+    immutable object ``vessel.from_spec`` returns).
     """
     from .. import vessel as vessel_mod
 
-    ves = vessel_mod.from_spec(spec.vessel)
+    ves = vessel_mod.from_spec(spec.vessel) if vessel is None else vessel
     plant = spec.simulation.plant
     nu, tau = np.asarray(sim["nu"], float), np.asarray(sim["tau"], float)
     tau_cmd = np.asarray(sim.get("tau_cmd", tau), float)

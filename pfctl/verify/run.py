@@ -179,7 +179,7 @@ def verify_run(spec, design, sim=None, sim_attrs=None, A_of_theta=None,
                      loop.n_thrust_states > 0, y1_dot=y1_rate(sim, F, IX_S),
                      y1_floor=SOLUTION_FACTOR * atol)
         checks.append(check_solution(loop, sim["t"], X, rtol, atol, kink, window, F=F))
-    d = mismatch_vectors(spec, sim, design.p_range)
+    d = mismatch_vectors(spec, sim, design.p_range, ves)  # ves: build(spec)'s
     attrs["d_vectors"] = d
     attrs["model_mismatch"] = mismatch_samples(spec, sim, design.P, design.p_range, d)
     attrs["model_mismatch_max"] = float(attrs["model_mismatch"].max())
