@@ -36,7 +36,30 @@ def _median_time(fn, repeat=5):
     return statistics.median(times), out
 
 
-def naive_euler(rhs, X0, t_final, rate=50.0):
+def _paired(fn_a, fn_b, repeat=5):
+    """Both sides of a ratio, run alternately (``repeat`` timed runs each), so a change of
+    the machine's load falls on both: ``((wall_a, cpu_a), (wall_b, cpu_b), out_a,
+    out_b)``, medians [s]. Each timed run follows an untimed run of the same side, so both
+    are timed warm: right after the other side, the first run of a short side pays for the
+    caches and branch predictors the other left cold (the compiled engine's 0.4 ms run
+    took 0.8 ms after the naive loop), which the long side amortizes. The CPU time is this
+    thread's (``time.thread_time``: both sides run on it), which a loaded machine does not
+    inflate; wall medians favour the shorter side there (a run of 0.5 ms often fits
+    between two preemptions, one of 0.1 s never does)."""
+    runs = ([], []), ([], [])
+    outs = [None, None]
+    for _ in range(repeat):
+        for k, fn in enumerate((fn_a, fn_b)):
+            fn()
+            c0, t0 = time.thread_time(), time.perf_counter()
+            outs[k] = fn()
+            runs[k][0].append(time.perf_counter() - t0)
+            runs[k][1].append(time.thread_time() - c0)
+    (wa, ca), (wb, cb) = ((statistics.median(w), statistics.median(c)) for w, c in runs)
+    return (wa, ca), (wb, cb), outs[0], outs[1]
+
+
+def naive_euler(rhs, X0, t_final, rate=50.0, timed=False):
     """The naive baseline: fixed-step explicit Euler at ``rate`` Hz in a Python loop, the
     way common marine simulators (e.g. the Python port of Fossen's MSS) run a vessel:
     each step evaluates the right-hand side once and logs state and rate into a
@@ -44,11 +67,21 @@ def naive_euler(rhs, X0, t_final, rate=50.0):
     :func:`main` gives it the straightforward array-based reference ``ClosedLoop.rhs``
     and pfctl's scalar kernel (the fair comparison: same rhs on both sides).
 
-    Returns ``(X_final, log, seconds spent inside rhs)``."""
+    ``timed``: also clock every rhs call (two ``perf_counter`` calls a step, a few
+    percent of the loop: only the breakdown's instrumented runs, never a ratio's).
+
+    Returns ``(X_final, log, seconds spent inside rhs or None)``."""
     dt = 1.0 / rate
     X = X0.copy()
     n = int(round(t_final * rate))
     sim_data = np.empty((n, 2 * X.size))
+    if not timed:
+        for k in range(n):
+            dX = rhs(k * dt, X)
+            sim_data[k, :X.size] = X
+            sim_data[k, X.size:] = dX
+            X = X + dt * dX
+        return X, sim_data, None
     in_rhs = 0.0
     clock = time.perf_counter
     for k in range(n):
@@ -87,13 +120,13 @@ def python_floor() -> float:
 
     x, y = 0.3, 0.7
     reps = 2000
-    t0 = time.perf_counter()
+    t0 = time.thread_time()
     for _ in range(reps):
         for _ in range(FLOOR_FLOPS // 8):   # 8 operations per line
             x = x * 0.999 + y * 0.001 - x * 1e-9 + 0.1 * y
         for _ in range(FLOOR_TRANSCENDENTAL // 2):
             y = sin(x) + cos(y)
-    return (time.perf_counter() - t0) / reps
+    return (time.thread_time() - t0) / reps
 
 
 def numpy_floor(rows: int = 125) -> float:
@@ -102,13 +135,13 @@ def numpy_floor(rows: int = 125) -> float:
     x = np.random.default_rng(1).random(rows)
     y = x.copy()
     reps = 50
-    t0 = time.perf_counter()
+    t0 = time.thread_time()
     for _ in range(reps):
         for _ in range(FLOOR_FLOPS // 2):
             x = x * 0.999 + y
         for _ in range(FLOOR_TRANSCENDENTAL):
             y = np.sin(x)
-    return (time.perf_counter() - t0) / reps / rows
+    return (time.thread_time() - t0) / reps / rows
 
 
 def _timed(rhs):
@@ -208,15 +241,16 @@ def _process(cmd, cwd=None, env=None) -> tuple[float, float]:
     return statistics.median(walls), statistics.median(cpus)
 
 
-def _compiled_figures(loop, spec, X0, tf, rate, t_naive, t_naive_k, nfev, X):
+def _compiled_figures(loop, spec, X0, tf, rate, t_naive, t_naive_k, X, vs):
     """The compiled engine (:mod:`pfctl.ode_jit`, what sweeps use) on the same run, against
-    the naive Euler loop: printed; returns its cost per rhs evaluation [s] (None without
-    numba)."""
+    the naive Euler loop: printed; returns its cost per rhs evaluation in its DOPRI5 loop
+    (everything from the Python call to the returned samples, divided by the evaluations)
+    and the compiled kernel's alone [s] (None, None without numba)."""
     from . import kernel_jit, ode_jit
 
     if not kernel_jit.available():
         print("compiled engine: numba not installed; skipped")
-        return None
+        return None, None
     sim = spec.simulation
     t_eval = np.linspace(0.0, tf, int(np.floor(tf * sim.output_rate + 1e-9)) + 1)
 
@@ -227,31 +261,44 @@ def _compiled_figures(loop, spec, X0, tf, rate, t_naive, t_naive_k, nfev, X):
     t_load = time.perf_counter()
     ode_jit.warm()
     ode_jit.euler(loop, X0, 1.0, rate)
-    t_load = time.perf_counter() - t_load
-    t_c, r = _median_time(run)
-    t_e, (Xe, _) = _median_time(lambda: ode_jit.euler(loop, X0, tf, rate))
     packed = kernel_jit.pack(loop)
     args, row = packed[:-1], packed[-1][0]
+    states = np.ascontiguousarray(X)
+    rates = np.empty_like(states)
+    kernel_jit.rhs_many(*args, row, states, rates)
+    t_load = time.perf_counter() - t_load
 
     def compiled_rhs(t, X):  # the compiled rhs called from Python, one state per call
         out = np.empty(X.size)
         kernel_jit.rhs_into(*args, row, X, out)
         return out
 
-    t_pc, _ = _median_time(lambda: naive_euler(compiled_rhs, X0, tf, rate))
+    (t_pc, c_pc), (t_c, c_c), _, r = _paired(
+        lambda: naive_euler(compiled_rhs, X0, tf, rate), run)
+    (t_e, c_e), _, _, _ = _paired(lambda: ode_jit.euler(loop, X0, tf, rate), lambda: None)
+    passes = 20
+    (_, c_k), _, _, _ = _paired(lambda: [kernel_jit.rhs_many(*args, row, states, rates)
+                                         for _ in range(passes)], lambda: None)
+    kernel_alone = c_k / passes / len(states)
     dX = float(np.max(np.abs(r.y[-1] - X[-1])))
     print(f"compiled pfctl's DOPRI5 loop and kernel compiled (numba, what sweeps use; "
-          f"loading it took {t_load:.2f} s in this process): {1e3 * t_c:.2f} ms wall "
-          f"({r.nfev} rhs evaluations; last state within {dX:.1e} of the scalar run)")
+          f"loading it took {t_load:.2f} s in this process): {1e3 * t_c:.3f} ms wall "
+          f"({vs(t_c)}), {1e3 * c_c:.3f} ms CPU; {r.nfev} rhs evaluations, "
+          f"{1e9 * c_c / r.nfev:.0f} ns CPU each with the integrator and the Python entry; "
+          f"last state within {dX:.1e} of the scalar run")
     print(f"ratio   naive Euler on pfctl's scalar kernel / compiled pfctl: {t_naive_k:.3f} s "
-          f"/ {1e3 * t_c:.2f} ms = {t_naive_k / t_c:.0f}x; on the reference rhs: "
+          f"/ {1e3 * t_c:.3f} ms = {t_naive_k / t_c:.0f}x wall; on the reference rhs: "
           f"{t_naive / t_c:.0f}x (not the same rhs on both sides)")
     print(f"ratio   FAIR, compiled: the same compiled rhs on both sides, naive Euler's loop in "
-          f"Python: {t_pc:.3f} s / {1e3 * t_c:.2f} ms = {t_pc / t_c:.0f}x")
+          f"Python: CPU {c_pc:.4f} s / {1e3 * c_c:.3f} ms = {c_pc / c_c:.0f}x (wall "
+          f"{t_pc:.4f} s, {vs(t_pc)} / {1e3 * t_c:.3f} ms = {t_pc / t_c:.0f}x; {REPEAT} "
+          f"warm runs each, alternating, medians; the naive side's "
+          f"{1e6 * c_pc / round(tf * rate):.2f} us a step is mostly the call of the "
+          "compiled rhs from Python)")
     print(f"ratio   naive Euler compiled too (its loop and the compiled kernel, log "
-          f"preallocated) / compiled pfctl: {1e3 * t_e:.2f} ms / {1e3 * t_c:.2f} ms = "
-          f"{t_e / t_c:.1f}x (the integration strategy alone, both compiled)")
-    return t_c / r.nfev
+          f"preallocated) / compiled pfctl: CPU {1e3 * c_e:.2f} ms / {1e3 * c_c:.3f} ms = "
+          f"{c_e / c_c:.1f}x (the integration strategy alone, both compiled)")
+    return c_c / r.nfev, kernel_alone
 
 
 def main() -> None:
@@ -265,7 +312,7 @@ def main() -> None:
           f"{REPEAT}); 'x base' below = figure / this")
 
     def vs(t):
-        return f"{t / base:.3f} x base"
+        return f"{t / base:.3g} x base"
 
     spec, _ = load_spec(CIRCLE)
     t_design, d = _median_time(lambda: synthesize(spec))
@@ -278,16 +325,20 @@ def main() -> None:
     tf = spec.simulation.t_final
     rate = 50.0
     n_naive = int(round(tf * rate))
-    t_sim, res = _median_time(lambda: integrate(loop, spec))
+    i0 = spec.simulation.initial
+    X0 = loop.initial_state(np.array([i0.x, i0.y, i0.psi]), np.array([i0.u, i0.v, i0.r]))
+    (t_naive_k, c_naive_k), (t_sim, c_sim), _, res = _paired(
+        lambda: naive_euler(kernel, X0, tf, rate), lambda: integrate(loop, spec))
     _, X, status, _, stats = res
     nfev = stats.nfev
     t_sim_ref, _ = _median_time(lambda: integrate(loop, spec, rhs=loop.rhs))
-    i0 = spec.simulation.initial
-    X0 = loop.initial_state(np.array([i0.x, i0.y, i0.psi]), np.array([i0.u, i0.v, i0.r]))
-    t_naive, (Xn, _, naive_in_rhs) = _median_time(
-        lambda: naive_euler(loop.rhs, X0, tf, rate))
-    t_naive_k, (_, _, naive_k_in_rhs) = _median_time(
-        lambda: naive_euler(kernel, X0, tf, rate))
+    t_naive, (Xn, _, _) = _median_time(lambda: naive_euler(loop.rhs, X0, tf, rate))
+    runs = []
+    for _ in range(REPEAT):  # instrumented naive runs (breakdown only), median by wall time
+        t0 = time.perf_counter()
+        acc = naive_euler(kernel, X0, tf, rate, timed=True)[2]
+        runs.append((time.perf_counter() - t0, acc))
+    t_naive_k_timed, naive_k_in_rhs = sorted(runs)[REPEAT // 2]
     c_ref, c_ker = _per_evaluation(loop.rhs, X), _per_evaluation(kernel, X)
     runs = []
     for _ in range(REPEAT):  # instrumented runs: (wall, inside rhs), median by wall time
@@ -306,15 +357,18 @@ def main() -> None:
     print(f"ratio   naive / pfctl, each with its usual rhs (NOT the same rhs): "
           f"{t_naive / t_sim:.1f}x")
     print(f"ratio   FAIR: naive Euler with pfctl's kernel / pfctl with its kernel "
-          f"(same rhs, same repeats, medians of {REPEAT}): {t_naive_k:.3f} s / "
-          f"{t_sim:.4f} s = {t_naive_k / t_sim:.1f}x")
+          f"(same rhs, {REPEAT} warm runs each, alternating, medians): CPU {c_naive_k:.3f} s / "
+          f"{c_sim:.4f} s = {c_naive_k / c_sim:.1f}x (wall {t_naive_k:.3f} s / "
+          f"{t_sim:.4f} s = {t_naive_k / t_sim:.1f}x)")
     print("  where it comes from:")
     print(f"    rhs evaluations           {n_naive} / {nfev} = {n_naive / nfev:.1f}x fewer "
           "(error-controlled DOPRI5 steps of 6 evaluations instead of Euler at 50 Hz)")
     print(f"    cost of one evaluation    reference {1e6 * c_ref:.1f} us, kernel "
           f"{1e6 * c_ker:.1f} us = {c_ref / c_ker:.1f}x cheaper (alone, on the run's samples)")
     print(f"    naive wall time           {naive_k_in_rhs:.3f} s inside the kernel rhs, "
-          f"{t_naive_k - naive_k_in_rhs:.3f} s in the loop and its log")
+          f"{t_naive_k_timed - naive_k_in_rhs:.3f} s in the loop and its log (instrumented "
+          f"run: {t_naive_k_timed:.3f} s; the ratios use the loop without the clock, "
+          f"{t_naive_k:.3f} s)")
     print(f"    pfctl wall time           {1e3 * pfctl_in_rhs:.1f} ms inside the rhs, "
           f"{1e3 * (t_sim_timed - pfctl_in_rhs):.1f} ms in the integrator, events, sampling "
           f"(instrumented run, median of {REPEAT})")
@@ -326,19 +380,22 @@ def main() -> None:
     print(f"    same rhs in both: reference  naive {t_naive:.3f} s / pfctl {t_sim_ref:.3f} s "
           f"= {t_naive / t_sim_ref:.1f}x (the integration strategy alone)")
 
-    compiled = _compiled_figures(loop, spec, X0, tf, rate, t_naive, t_naive_k, nfev, X)
+    compiled, compiled_alone = _compiled_figures(loop, spec, X0, tf, rate, t_naive,
+                                                 t_naive_k, X, vs)
 
     fl_py, fl_np = python_floor(), numpy_floor()
     print(f"floor   one rhs evaluation is ~{FLOOR_FLOPS} flops + {FLOOR_TRANSCENDENTAL} "
-          f"transcendental calls: a tight pure-Python loop of that arithmetic takes "
+          f"transcendental calls (CPU): a tight pure-Python loop of that arithmetic takes "
           f"{1e6 * fl_py:.1f} us, numpy over 125 rows {1e6 * fl_np:.2f} us per row")
     print(f"        scalar kernel {1e6 * c_ker:.1f} us per evaluation = "
           f"{c_ker / fl_py:.2f}x the Python floor; reference rhs {1e6 * c_ref:.1f} us = "
           f"{c_ref / fl_py:.1f}x")
     if compiled is not None:
-        print(f"        compiled kernel (in pfctl's compiled DOPRI5 loop) "
-              f"{1e9 * compiled:.0f} ns per evaluation = {compiled / fl_py:.3f}x the Python "
-              f"floor, {compiled / fl_np:.2f}x the numpy-per-row floor")
+        print(f"        compiled kernel alone (on the run's {len(X)} samples, CPU) "
+              f"{1e9 * compiled_alone:.0f} ns per evaluation = {compiled_alone / fl_py:.3f}x "
+              f"the Python floor, {compiled_alone / fl_np:.2f}x the numpy-per-row floor; in "
+              f"pfctl's compiled DOPRI5 loop (integrator and Python entry included) "
+              f"{1e9 * compiled:.0f} ns = {compiled / fl_py:.3f}x, {compiled / fl_np:.2f}x")
 
     with tempfile.TemporaryDirectory() as tmp:
         run = Path(tmp) / "run"
