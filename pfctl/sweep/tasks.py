@@ -37,9 +37,21 @@ def simulate_many(specs: list[Spec], design) -> list:
 
 
 def warm_up() -> None:
-    """Import the modules a task needs, once per worker process (pool initializer)."""
-    from .. import ode_jit, simulate, verify  # noqa: F401
+    """Import the modules a task needs, once per worker process (pool initializer).
+
+    Not numba's compiled code (~0.4 s: :func:`warm_compiled`): the worker that takes the
+    study's first design would load it before the synthesis, on the study's critical
+    path. The runner sends :func:`warm_compiled` as a task after that design, so that the
+    other worker loads it meanwhile; a worker that has not run it loads the same code on
+    first use (the same numbers: the same compiled functions)."""
+    from .. import simulate, verify  # noqa: F401
     from ..design import synthesis  # noqa: F401
+
+
+def warm_compiled() -> None:
+    """Load the compiled sweep engine and the compiled residual search into this worker
+    (a task: see :func:`warm_up`)."""
+    from .. import ode_jit
     from ..verify import residual_jit
     from ..verify.lyapunov import residual_level
 
@@ -193,7 +205,8 @@ def scenario_metrics(spec: Spec, design, traj, design_checks, envelope: bool = T
     """
     from ..verify import FAIL, overall, verify_run
 
-    checks = verify_run(_coarse(spec), design, traj.data, traj.attrs, run_only=True,
+    attrs = traj.attrs  # a property that builds a new mapping at every access
+    checks = verify_run(_coarse(spec), design, traj.data, attrs, run_only=True,
                         trusted=True, envelope=envelope)
     names = {c.name for c in design_checks}
     checks = list(design_checks) + [c for c in checks if c.name not in names]
@@ -215,7 +228,7 @@ def scenario_metrics(spec: Spec, design, traj, design_checks, envelope: bool = T
     if V1dot.size and np.all(np.isfinite(V1dot)):
         scale = float(np.max(np.abs(V1dot)))
         margin = float(-np.max(V1dot) / scale) if scale > 0 else 0.0
-    return dict(status=traj.attrs["status"], reason=traj.attrs["message"],
+    return dict(status=attrs["status"], reason=attrs["message"],
                 final_abs_y1=perf["final_abs_y1"], rms_y1=perf["rms_y1"],
                 steady_abs_y1=steady_abs_y1(data["t"], y1),
                 capture_time=capture_time(data["t"], y1),
@@ -227,7 +240,7 @@ def scenario_metrics(spec: Spec, design, traj, design_checks, envelope: bool = T
                 verify_status=overall(checks),
                 failed_check=next((c.name for c in checks if c.status == FAIL), None),
                 t_end=float(data["t"][-1]) if len(data["t"])
-                else 0.0, nfev=int(traj.attrs.get("integrator_nfev", 0)))
+                else 0.0, nfev=int(attrs.get("integrator_nfev", 0)))
 
 
 def failure_metrics(status: str, reason: str) -> dict:
@@ -253,7 +266,7 @@ def chunk_task(specs: list[Spec], design, defer_envelope: bool = False):
     memo: dict[str, list] = {}
 
     def dchecks(spec):
-        key = canonical_json([spec.model_dump(mode="json")[k] for k in
+        key = canonical_json([getattr(spec, k).model_dump(mode="json") for k in
                               ("guidance", "verify", "vessel", "path")])
         if key not in memo:
             memo[key] = verify_run(spec, design)
@@ -268,6 +281,7 @@ def chunk_task(specs: list[Spec], design, defer_envelope: bool = False):
                 trajs.append(simulate(s, design))
             except Exception as exc:  # noqa: BLE001
                 trajs.append(exc)
+    _prefetch_tails(specs, design, trajs)
     out: list[dict] = []
     inputs: list[dict | None] = []
     for s, tr in zip(specs, trajs):
@@ -285,6 +299,32 @@ def chunk_task(specs: list[Spec], design, defer_envelope: bool = False):
             inputs[-1] = dict({k: tr[k] for k in ENVELOPE_SIGNALS},
                               s_start=float(tr["s"][0]) if len(tr["s"]) else None)
     return (out, inputs) if defer_envelope else out
+
+
+def _prefetch_tails(specs: list[Spec], design, trajs: list) -> None:
+    """The nominal flow at the tails of a chunk's runs in one evaluation of the loop
+    (:func:`pfctl.verify.linear_bound.prefetch_tail_flows`), for the tail bound of each
+    run's verify (which takes exactly these rows, or evaluates its own inputs): the
+    continuous ``feedforward`` runs of the chunk's one nominal loop."""
+    from ..verify.linear_bound import nominal_loop, prefetch_tail_flows, tail_inputs, tail_mask
+
+    loop, runs = None, []
+    for s, tr in zip(specs, trajs):
+        if (isinstance(tr, Exception) or s.simulation.law != "feedforward"
+                or s.simulation.sample_time > 0 or len(tr["t"]) < 2):
+            continue
+        try:
+            lp = nominal_loop(s, design)
+            if loop is not None and lp is not loop:
+                continue
+            inp = tail_inputs(lp, tr.data, tail_mask(tr["t"]))
+        except Exception:  # noqa: BLE001 - verify meets it and reports it
+            continue
+        loop = lp
+        if inp is not None:
+            runs.append((inp[2], inp[8]))
+    if loop is not None:
+        prefetch_tail_flows(loop, runs)
 
 
 def finish_envelope(spec: Spec, design, row: dict, run: dict | None) -> dict:

@@ -23,26 +23,71 @@ def error_flow(loop, s0: float):
     acceleration added to ``nu_dot`` and a current in the path frame added to
     ``(s1_dot, y1_dot)``. On a segment of constant curvature the rates do not depend on
     where the target is (the error dynamics are autonomous) -> (k, 6)."""
-    path = loop.path
-    pc, psic = np.asarray(path.point(s0), float), float(path.heading(s0))
-    c, sn = np.cos(psic), np.sin(psic)
+    frame = _frame(loop.path, s0)
 
     def f(xi, w):
         xi, w = np.atleast_2d(xi), np.atleast_2d(w)
-        X = np.zeros((len(xi), loop.n_states))
-        X[:, 0] = pc[0] + c * xi[:, 0] - sn * xi[:, 1]
-        X[:, 1] = pc[1] + sn * xi[:, 0] + c * xi[:, 1]
-        X[:, 2] = psic + xi[:, 2]
-        X[:, 3:6] = xi[:, 3:6]
-        X[:, 6] = s0
-        sig = loop.evaluate(0.0, X)
-        vc = w[:, 3:5]
-        sig["eta_dot"] = sig["eta_dot"] + np.column_stack(
-            [c * vc[:, 0] - sn * vc[:, 1], sn * vc[:, 0] + c * vc[:, 1], 0.0 * vc[:, 0]])
-        r = np.column_stack(loop.error_rates(sig))
-        return np.concatenate([r, sig["nu_dot"] + w[:, :3]], axis=1)
+        return _flow(loop, frame, xi, w)
 
     return f
+
+
+def _frame(path, s0: float) -> tuple:
+    """The path point, heading and its cos, sin at ``s0`` [m] (scalars)."""
+    pc, psic = np.asarray(path.point(s0), float), float(path.heading(s0))
+    return pc[0], pc[1], psic, np.cos(psic), np.sin(psic), s0
+
+
+def _flow(loop, frame: tuple, xi: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """:func:`error_flow`'s rows; ``frame`` (:func:`_frame`) scalars, or per-row arrays
+    of them (rows of several targets in one evaluation of the loop: each row's numbers
+    are the ones its own target gives, the loop's rows being computed on their own)."""
+    px, py, psic, c, sn, s0 = frame
+    X = np.zeros((len(xi), loop.n_states))
+    X[:, 0] = px + c * xi[:, 0] - sn * xi[:, 1]
+    X[:, 1] = py + sn * xi[:, 0] + c * xi[:, 1]
+    X[:, 2] = psic + xi[:, 2]
+    X[:, 3:6] = xi[:, 3:6]
+    X[:, 6] = s0
+    sig = loop.evaluate(0.0, X)
+    vc = w[:, 3:5]
+    sig["eta_dot"] = sig["eta_dot"] + np.column_stack(
+        [c * vc[:, 0] - sn * vc[:, 1], sn * vc[:, 0] + c * vc[:, 1], 0.0 * vc[:, 0]])
+    r = np.column_stack(loop.error_rates(sig))
+    return np.concatenate([r, sig["nu_dot"] + w[:, :3]], axis=1)
+
+
+_TAIL_FLOWS: dict = {}
+"""(id(loop), s0, xi bytes) -> (loop, rows): the nominal flow at the tails of a chunk's
+runs, evaluated together (:func:`prefetch_tail_flows`), each taken once by
+:func:`tail_bound`."""
+
+
+def prefetch_tail_flows(loop, runs: list[tuple[float, np.ndarray]]) -> None:
+    """Evaluate ``error_flow(loop, s0)(xi, 0)`` for every ``(s0, xi)`` of ``runs`` in one
+    evaluation of the loop (a sweep's chunk: one call instead of one per run, ~1 ms of
+    overhead each) and remember the rows until :func:`tail_bound` asks for exactly these
+    inputs (same loop, ``s0`` and ``xi`` to the bit; any other input is evaluated there
+    as before). Replaces what was remembered before."""
+    _TAIL_FLOWS.clear()
+    runs = [(float(s0), np.ascontiguousarray(xi, float)) for s0, xi in runs if len(xi)]
+    if not runs:
+        return
+    frames = [_frame(loop.path, s0) for s0, _ in runs]
+    counts = [len(xi) for _, xi in runs]
+    rows = tuple(np.repeat(np.array([fr[j] for fr in frames], float), counts)
+                 for j in range(6))
+    xi_all = np.concatenate([xi for _, xi in runs])
+    F = _flow(loop, rows, xi_all, np.zeros((len(xi_all), 5)))
+    for (s0, xi), part in zip(runs, np.split(F, np.cumsum(counts)[:-1])):
+        _TAIL_FLOWS[(id(loop), s0, xi.tobytes())] = (loop, part)
+
+
+def _tail_flow(loop, s0: float, xi_w: np.ndarray) -> np.ndarray:
+    hit = _TAIL_FLOWS.pop((id(loop), s0, np.ascontiguousarray(xi_w).tobytes()), None)
+    if hit is not None and hit[0] is loop:
+        return hit[1]
+    return error_flow(loop, s0)(xi_w, np.zeros((len(xi_w), 5)))
 
 
 def error_jacobian(loop, s0: float, h=None):
@@ -105,9 +150,18 @@ def peak_gains(A, B, groups, row: int = 1) -> np.ndarray:
     """``int_0^inf |e_row^T exp(A t) B_g| dt`` per group ``g`` of input columns (2-norm
     within a group): the peak-to-peak (L1) gain of a stable linear system,
     ``sup |y| <= sum_g gain_g sup |w_g|``, tight for a constant input whenever the impulse
-    response keeps its sign; inf if ``A`` is not Hurwitz."""
-    A = np.asarray(A, float)
-    pw = _powers(A.tobytes(), A.shape[0], row)
+    response keeps its sign; inf if ``A`` is not Hurwitz. Remembered for the last few
+    ``(A, B, groups, row)`` (by their bytes: the same numbers as computing them again)."""
+    A, B = np.asarray(A, float), np.asarray(B, float)
+    return np.array(_gains(A.tobytes(), A.shape[0], B.tobytes(), B.shape[1],
+                           tuple(tuple(int(j) for j in g) for g in groups), int(row)))
+
+
+@functools.lru_cache(maxsize=16)
+def _gains(A_bytes: bytes, n_x: int, B_bytes: bytes, n_w: int, groups: tuple,
+           row: int) -> np.ndarray:
+    B = np.frombuffer(B_bytes, float).reshape(n_x, n_w)
+    pw = _powers(A_bytes, n_x, row)
     if pw is None:
         return np.full(B.shape[1], np.inf)
     dt, E, rows, m = pw
@@ -116,15 +170,85 @@ def peak_gains(A, B, groups, row: int = 1) -> np.ndarray:
     for k in range(1, m):
         EkB[k] = E @ EkB[k - 1]
     # vals[b, k, j] = rows[b] . EkB[k, :, j]: one gemm (einsum's loop took 30x longer)
-    vals = (rows[:-1] @ EkB.transpose(1, 0, 2).reshape(A.shape[0], -1)).reshape(
-        -1, B.shape[1])
+    vals = (rows[:-1] @ EkB.transpose(1, 0, 2).reshape(n_x, -1)).reshape(-1, B.shape[1])
     vals = np.vstack([vals, rows[-1] @ B])
     # the 2-norm of each group, as np.linalg.norm(vals[:, g], axis=1) computes it
     # (sqrt of the sum of squares; one square per element), without its per-call overhead
     sq = vals * vals
-    a = np.column_stack([np.sqrt(sq[:, g[0]]) if len(g) == 1 else
-                         np.sqrt(np.add.reduce(sq[:, g], axis=1)) for g in groups])
-    return dt * (a[1:-1].sum(axis=0) + 0.5 * (a[0] + a[-1]))
+    a = np.column_stack([np.sqrt(sq[:, list(g)[0]]) if len(g) == 1 else
+                         np.sqrt(np.add.reduce(sq[:, list(g)], axis=1)) for g in groups])
+    out = dt * (a[1:-1].sum(axis=0) + 0.5 * (a[0] + a[-1]))
+    out.flags.writeable = False
+    return out
+
+
+_JACOBIANS: dict = {}
+"""(id(loop), kappa) -> (loop, (A, B, xi0)): :func:`path_jacobian` of the last loops."""
+
+
+def linearization_point(path, kappa: float, s_run: float) -> float:
+    """Where the error dynamics at curvature ``kappa`` [1/m] are linearized: the middle
+    of the path's first segment of that curvature (``kappa`` rounded to 1e-12, as the
+    bounds group curvatures), or ``s_run`` [m] if no segment has it. On a segment of
+    constant curvature the error dynamics are autonomous (docs/theory.md sec. 6.5a), so
+    every point of it gives the same linearization; a fixed one gives every run of a
+    path the same ``A`` to the last bit (not a round-off apart from run to run)."""
+    k = np.round(np.asarray(path.k, float), 12)
+    i = np.flatnonzero(k == float(kappa))
+    if not i.size:
+        return float(s_run)
+    return float(path.s0[i[0]] + 0.5 * path.seg_len[i[0]])
+
+
+def path_jacobian(loop, kappa: float, s_run: float):
+    """:func:`error_jacobian` at :func:`linearization_point`: ``(A, B, xi0)``, computed
+    once per loop and curvature (the loop is immutable; remembered for the last few)."""
+    key = (id(loop), float(kappa))
+    hit = _JACOBIANS.get(key)
+    if hit is not None and hit[0] is loop:
+        return hit[1]
+    if len(_JACOBIANS) >= 16:
+        _JACOBIANS.clear()
+    jac = error_jacobian(loop, linearization_point(loop.path, kappa, s_run))
+    for a in jac:
+        a.flags.writeable = False
+    _JACOBIANS[key] = (loop, jac)
+    return jac
+
+
+@functools.lru_cache(maxsize=8)
+def _hurwitz(A_bytes: bytes, n_x: int) -> bool:
+    A = np.frombuffer(A_bytes, float).reshape(n_x, n_x)
+    return bool(np.linalg.eigvals(A).real.max() < 0)
+
+
+TRANSIENT_TIMES = 2000
+"""The tail bound's transient is the largest ``|e_y1^T e^{A s} delta(t0)|`` over this
+many steps (plus one) of the tail."""
+
+
+@functools.lru_cache(maxsize=8)
+def _transient_rows(A_bytes: bytes, n_x: int, dt: float, row: int = 1) -> np.ndarray:
+    """``R[i] = e_row^T E^i``, ``E = expm(A dt)``, ``i = 0..TRANSIENT_TIMES`` (built by
+    blocks of powers: ``e_row^T E^(m b)`` times ``E^k``, ``k < m``), so that the transient
+    of a run is ``max |R delta(t0)|``, one product. Cached on ``A``'s bytes and ``dt``."""
+    from scipy.linalg import expm
+
+    A = np.frombuffer(A_bytes, float).reshape(n_x, n_x)
+    n, m = TRANSIENT_TIMES, 50
+    E = expm(A * dt)
+    Ek = np.empty((m, n_x, n_x))  # E^k, k < m
+    Ek[0] = np.eye(n_x)
+    for k in range(1, m):
+        Ek[k] = E @ Ek[k - 1]
+    Em = np.linalg.matrix_power(E, m)
+    y = np.empty((n // m + 1, n_x))  # e_row^T E^(m b)
+    y[0] = np.eye(n_x)[row]
+    for b in range(1, len(y)):
+        y[b] = y[b - 1] @ Em
+    R = np.vstack([(y[:-1] @ Ek).reshape(-1, n_x), y[-1:]])
+    R.flags.writeable = False
+    return R
 
 
 TAIL_FRACTION = 0.25
@@ -173,12 +297,14 @@ def linear_ultimate_bound(spec, design, sim: dict, d: np.ndarray, ok: np.ndarray
     """First-order (linearized) ultimate bound on ``|y1|`` (docs/theory.md sec. 6.5a).
 
     On each segment curvature met by the run, the error dynamics of the nominal closed
-    loop are linearized at the path (:func:`error_jacobian`); with the peak-to-peak gains
-    ``g_j`` of :func:`peak_gains`, ``limsup |y1| <= sum_j g_j max|d_j| + g_c |V_c|``, with
-    ``d`` the acceleration mismatch measured on the run's tail (last quarter, unsaturated
-    samples) and ``V_c`` the current. Valid to first order in the errors; a posteriori in
-    ``d``. Returns the bound [m], the gains and the tail maxima, and the a posteriori
-    tail bound of :func:`tail_bound` (``y1_tail_bound``) with the observed ``tail_abs_y1``.
+    loop are linearized at the path (:func:`path_jacobian`: at a fixed point of the
+    path's segment of that curvature, the same ``A`` for every run of the path); with
+    the peak-to-peak gains ``g_j`` of :func:`peak_gains`,
+    ``limsup |y1| <= sum_j g_j max|d_j| + g_c |V_c|``, with ``d`` the acceleration
+    mismatch measured on the run's tail (last quarter, unsaturated samples) and ``V_c``
+    the current. Valid to first order in the errors; a posteriori in ``d``. Returns the
+    bound [m], the gains and the tail maxima, and the a posteriori tail bound of
+    :func:`tail_bound` (``y1_tail_bound``) with the observed ``tail_abs_y1``.
     """
     loop = nominal_loop(spec, design)
     ves, path = loop.vessel, loop.path
@@ -193,7 +319,7 @@ def linear_ultimate_bound(spec, design, sim: dict, d: np.ndarray, ok: np.ndarray
     _, first = np.unique(np.round(kap, 12), return_index=True)
     bound, gains, jac = 0.0, [], {}
     for i in first:
-        A, B, xi0 = error_jacobian(loop, float(s_all[i]))
+        A, B, xi0 = path_jacobian(loop, float(np.round(kap[i], 12)), float(s_all[i]))
         jac[float(np.round(kap[i], 12))] = (A, xi0)
         g = peak_gains(A, B, [[0], [1], [2], [3, 4]])
         gains.append(g.tolist())
@@ -205,9 +331,36 @@ def linear_ultimate_bound(spec, design, sim: dict, d: np.ndarray, ok: np.ndarray
         # sampled run holds it between samples, so the a posteriori bound is not offered.
         out["y1_tail_bound_note"] = "not computed for a sampled-data run (held s_dot)"
         return out
-    whole_tail = t >= t[-1] - TAIL_FRACTION * (t[-1] - t[0])
-    out.update(tail_bound(loop, spec, sim, d, whole_tail, ves, design.p_range, jac))
+    out.update(tail_bound(loop, spec, sim, d, tail_mask(t), ves, design.p_range, jac))
     return out
+
+
+def tail_inputs(loop, sim: dict, tail: np.ndarray, jacobians: dict | None = None):
+    """What :func:`tail_bound` evaluates the nominal flow at: ``(idx, s, s0, A, xi0, err,
+    nu, delta, xi_w)`` of the tail samples ``tail`` (a mask), or None where the bound is
+    not offered (fewer than two samples, more than one curvature, ``A`` not Hurwitz)."""
+    idx = np.flatnonzero(tail)
+    s = np.asarray(sim["s"], float)[idx]
+    kap = np.round(np.asarray(loop.path.curvature(s), float), 12)
+    if idx.size < 2 or np.unique(kap).size != 1:
+        return None
+    s0 = float(s[0])
+    known = (jacobians or {}).get(float(kap[0]))
+    A, xi0 = known if known is not None else path_jacobian(loop, float(kap[0]), s0)[::2]
+    if not _hurwitz(A.tobytes(), A.shape[0]):
+        return None
+    err = np.asarray(sim["errors"], float)[idx]
+    nu = np.asarray(sim["nu"], float)[idx]
+    xi = np.column_stack([err[:, :3], nu])
+    delta = xi - xi0
+    delta[:, 2] = (delta[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    return idx, s, s0, A, xi0, err, nu, delta, xi0 + delta
+
+
+def tail_mask(t) -> np.ndarray:
+    """The run's tail: its last :data:`TAIL_FRACTION` (a mask of the samples ``t``)."""
+    t = np.asarray(t, float)
+    return t >= t[-1] - TAIL_FRACTION * (t[-1] - t[0])
 
 
 def tail_bound(loop, spec, sim: dict, d: np.ndarray, tail: np.ndarray, ves,
@@ -228,29 +381,15 @@ def tail_bound(loop, spec, sim: dict, d: np.ndarray, tail: np.ndarray, ves,
     nonlinear remainder ``f(xi) - A delta`` of the nominal loop and the external part
     (``d``, current); both are evaluated on the samples, hence a posteriori. Needs a tail
     on one curvature; else ``{}``. ``jacobians``: ``{kappa: (A, xi0)}`` already computed
-    (:func:`error_jacobian` at that curvature).
+    (else :func:`path_jacobian` at that curvature). The bound holds for any ``A``
+    (``w`` is defined by it), so the linearization point is free.
     """
-    from scipy.linalg import expm
-
-    idx = np.flatnonzero(tail)
+    inp = tail_inputs(loop, sim, tail, jacobians)
+    if inp is None:
+        return {}
+    idx, s, s0, A, xi0, err, nu, delta, xi_w = inp
     path = loop.path
-    s = np.asarray(sim["s"], float)[idx]
-    kap = np.round(np.asarray(path.curvature(s), float), 12)
-    if idx.size < 2 or np.unique(kap).size != 1:
-        return {}
-    s0 = float(s[0])
-    known = (jacobians or {}).get(float(kap[0]))
-    A, xi0 = known if known is not None else error_jacobian(loop, s0)[::2]
-    ev = np.linalg.eigvals(A)
-    if ev.real.max() >= 0:
-        return {}
-    err = np.asarray(sim["errors"], float)[idx]
-    nu = np.asarray(sim["nu"], float)[idx]
-    xi = np.column_stack([err[:, :3], nu])
-    delta = xi - xi0
-    delta[:, 2] = (delta[:, 2] + np.pi) % (2 * np.pi) - np.pi
-    xi_w = xi0 + delta
-    f_nom = error_flow(loop, s0)(xi_w, np.zeros((len(idx), 5)))
+    f_nom = _tail_flow(loop, s0, xi_w)
     cur = spec.simulation.plant.current
     Vc = cur.speed * np.array([np.cos(cur.direction), np.sin(cur.direction)])
     psi_c = np.asarray(path.heading(s), float)
@@ -266,19 +405,9 @@ def tail_bound(loop, spec, sim: dict, d: np.ndarray, tail: np.ndarray, ves,
     g = peak_gains(A, np.eye(6), [[j] for j in range(6)])
     forced = float(g @ np.abs(w).max(axis=0))
     t = np.asarray(sim["t"], float)[idx]
-    # transient: max over 2001 times of |e_y1^T e^{A s} delta(t0)|, by blocks of powers
-    n, m = 2000, 50
-    E = expm(A * ((t[-1] - t[0]) / n))
-    Ek = np.empty((m, 6))  # E^k delta0, k < m
-    Ek[0] = delta[0]
-    for k in range(1, m):
-        Ek[k] = E @ Ek[k - 1]
-    Em = np.linalg.matrix_power(E, m)
-    y = np.empty((n // m + 1, 6))  # e_y1^T E^(m b)
-    y[0] = np.eye(6)[1]
-    for b in range(1, len(y)):
-        y[b] = y[b - 1] @ Em
-    trans = float(max(np.abs(y[:-1] @ Ek.T).max(), abs(y[-1] @ delta[0])))
+    # transient: max over 2001 times of |e_y1^T e^{A s} delta(t0)|
+    R = _transient_rows(A.tobytes(), A.shape[0], float((t[-1] - t[0]) / TRANSIENT_TIMES))
+    trans = float(np.abs(R @ delta[0]).max())
     observed = float(np.abs(err[:, 1]).max())
     return {"y1_tail_bound": float(trans + forced), "y1_tail_transient": float(trans),
             "y1_tail_forced": forced, "tail_abs_y1": observed,
