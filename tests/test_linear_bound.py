@@ -252,6 +252,14 @@ def test_linearization_point_on_lines_and_arcs():
     assert linearization_point(p, 0.0, 170.0) == 50.0
     assert linearization_point(p, 0.02, 260.0) == 125.0
     assert p.curvature(125.0) == 0.02 and p.curvature(50.0) == 0.0
+    # an arc so short that its middle rounds onto the next line's start (review): the
+    # run's own point, never the line's curvature under the arc's key
+    short = 1.5e-14
+    q = Path(s0=np.array([0.0, 100.0, 100.0 + short]), seg_len=np.array([100.0, short, 100.0]),
+             x0=np.zeros(3), y0=np.zeros(3), h0=np.zeros(3), k=np.array([0.0, 0.03, 0.0]),
+             closed=False)
+    assert q.curvature(100.0 + 0.5 * short) == 0.0  # the rounding this guards against
+    assert linearization_point(q, 0.03, 150.0) == 150.0
 
 
 def test_transient_rows_give_the_sequential_transient(circle_design):

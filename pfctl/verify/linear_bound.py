@@ -197,7 +197,12 @@ def linearization_point(path, kappa: float, s_run: float) -> float:
     i = np.flatnonzero(k == float(kappa))
     if not i.size:
         return float(s_run)
-    return float(path.s0[i[0]] + 0.5 * path.seg_len[i[0]])
+    point = float(path.s0[i[0]] + 0.5 * path.seg_len[i[0]])
+    # a segment so short (~1e-13 m) that its middle rounds onto the joint would be
+    # linearized at the next segment's curvature: the run's own point then
+    if float(np.round(float(path.curvature(point)), 12)) != float(kappa):
+        return float(s_run)
+    return point
 
 
 def path_jacobian(loop, kappa: float, s_run: float):
