@@ -120,6 +120,19 @@ def test_dropping_the_measured_input_breaks_the_bound(tmp_path):
     assert zero["y1_tail_bound"] < observed
 
 
+def _circle_nominal_loop(circle_design):
+    """The nominal loop verify's bounds linearize, for paper_circle's design."""
+    from pfctl.io.hdf5 import read_design
+    from pfctl.io.yamlspec import load_spec
+    from pfctl.verify.linear_bound import nominal_loop
+
+    from conftest import CIRCLE
+
+    design, _ = read_design(circle_design / "design.h5")
+    spec, _ = load_spec(CIRCLE)
+    return nominal_loop(spec, design)
+
+
 def _jacobian_one_row_at_a_time(loop, s0):
     """The reference: error_jacobian as it was, one loop evaluation per probe."""
     kin = loop.controller.kin
@@ -144,15 +157,7 @@ def test_jacobian_in_one_batch_is_the_one_row_jacobian_bitwise(circle_design, s0
     """error_jacobian evaluates its 22 probes as rows of one batch: the same numbers as one
     evaluation per probe (every row is computed on its own: no allocation, no BLAS product
     across rows), to the last bit."""
-    from pfctl.io.hdf5 import read_design
-    from pfctl.io.yamlspec import load_spec
-    from pfctl.verify.linear_bound import nominal_loop
-
-    from conftest import CIRCLE
-
-    design, _ = read_design(circle_design / "design.h5")
-    spec, _ = load_spec(CIRCLE)
-    loop = nominal_loop(spec, design)  # the loop linear_ultimate_bound linearizes
+    loop = _circle_nominal_loop(circle_design)  # the loop linear_ultimate_bound linearizes
     A, B, xi0 = error_jacobian(loop, s0)
     A_ref, B_ref, xi0_ref = _jacobian_one_row_at_a_time(loop, s0)
     assert np.array_equal(A, A_ref) and np.array_equal(B, B_ref)
@@ -208,20 +213,9 @@ def test_one_linearization_per_path_segment(circle_design):
     curvature, bitwise, whatever run asks (two start points, the same A), computed once
     per loop; at the run's own point the Jacobian differs only at round-off, and the
     first-order gains by the quadrature's sensitivity to it (< 1e-4), not more."""
-    from pfctl.io.hdf5 import read_design
-    from pfctl.io.yamlspec import load_spec
-    from pfctl.verify.linear_bound import (
-        linearization_point,
-        nominal_loop,
-        path_jacobian,
-        peak_gains,
-    )
+    from pfctl.verify.linear_bound import linearization_point, path_jacobian, peak_gains
 
-    from conftest import CIRCLE
-
-    design, _ = read_design(circle_design / "design.h5")
-    spec, _ = load_spec(CIRCLE)
-    loop = nominal_loop(spec, design)
+    loop = _circle_nominal_loop(circle_design)
     kap = float(np.round(loop.path.k[0], 12))
     s_mid = linearization_point(loop.path, kap, 13.7)
     assert s_mid == pytest.approx(0.5 * loop.path.length, rel=1e-15)
@@ -265,20 +259,9 @@ def test_linearization_point_on_lines_and_arcs():
 def test_transient_rows_give_the_sequential_transient(circle_design):
     """The cached rows e_y1^T E^i give the transient of the per-run computation they
     replace to round-off, on random tail starts; a wrong row (a mutation) is seen."""
-    from pfctl.io.hdf5 import read_design
-    from pfctl.io.yamlspec import load_spec
-    from pfctl.verify.linear_bound import (
-        TRANSIENT_TIMES,
-        _transient_rows,
-        nominal_loop,
-        path_jacobian,
-    )
+    from pfctl.verify.linear_bound import TRANSIENT_TIMES, _transient_rows, path_jacobian
 
-    from conftest import CIRCLE
-
-    design, _ = read_design(circle_design / "design.h5")
-    spec, _ = load_spec(CIRCLE)
-    loop = nominal_loop(spec, design)
+    loop = _circle_nominal_loop(circle_design)
     A = path_jacobian(loop, float(np.round(loop.path.k[0], 12)), 0.0)[0]
     rng = np.random.default_rng(7)
     for duration in (100.0, 137.25):
