@@ -18,6 +18,7 @@ paper's literal gains) still go to scipy's LSODA/Radau.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from math import sqrt
 
@@ -80,6 +81,52 @@ def _norm(x):
     return sqrt(float(np.add.reduce(x * x)) / x.size)
 
 
+_C_LIST = _C.tolist()
+
+
+def _first_step(fun, t0, y, f, rtol, atol, first_step):
+    """The first step size (Hairer et al., sec. II.4, unless ``first_step`` is given) and
+    the right-hand-side evaluations it took (0 or 1)."""
+    if first_step is not None:
+        return first_step, 0
+    scale = atol + np.abs(y) * rtol
+    d0, d1 = _norm(y / scale), _norm(f / scale)
+    h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+    f1 = fun(t0 + h0, y + h0 * f)
+    d2 = _norm((f1 - f) / scale) / h0
+    h1 = max(1e-6, h0 * 1e-3) if max(d1, d2) <= 1e-15 else (0.01 / max(d1, d2)) ** 0.2
+    return min(100 * h0, h1), 1
+
+
+def _budget_spent(nsteps, max_steps, deadline, max_seconds, t, h):
+    """Why the run must end before a step of ``h`` from ``t`` (None: it may go on)."""
+    if nsteps >= max_steps:
+        return f"too many steps ({max_steps})"
+    if deadline is not None and time.perf_counter() > deadline:
+        return f"wall-time budget ({max_seconds:g} s) exhausted"
+    if h < 1e-12 * max(1.0, abs(t)):
+        return f"step size underflow at t = {t:.6g}"
+    return None
+
+
+def _stages(fun, t, y, f, h, k):
+    """One Dormand-Prince step of ``h`` from ``(t, y)``, ``f = fun(t, y)``: fills the stages
+    ``k`` (7, n) and returns ``(y_new, f_new)``, ``f_new = k[6]``."""
+    k[0] = f
+    for i in range(1, 6):
+        k[i] = fun(t + _C_LIST[i] * h, y + h * (np.dot(_A_ROWS[i], k[:i])))
+    y_new = y + h * np.dot(_B, k[:6])
+    f_new = fun(t + h, y_new)
+    k[6] = f_new
+    return y_new, f_new
+
+
+def _error_norm(h, k, y, y_new, rtol, atol):
+    """The step's scaled error estimate (<= 1: accepted)."""
+    scale = atol + rtol * np.maximum(np.abs(y), np.abs(y_new))
+    return _norm(h * np.dot(_E, k) / scale)
+
+
 def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1_000_000,
            first_step=None, max_seconds=None) -> OdeResult:
     """Integrate ``y' = fun(t, y)`` over ``t_span``; samples at ``t_eval``.
@@ -91,8 +138,6 @@ def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1
     ``max_seconds`` of wall time (a last resort for a right-hand side that is slow per
     call, e.g. a saturated allocation solving a least-squares problem each time).
     """
-    import time
-
     deadline = None if max_seconds is None else time.perf_counter() + max_seconds
     t0, tf = map(float, t_span)
     y = np.asarray(y0, dtype=float).copy()
@@ -108,40 +153,19 @@ def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1
     nfev = 1
     g_prev = [g(t0, y) for g in events]
     t_events: list[list[float]] = [[] for _ in events]
-    if first_step is None:  # Hairer et al., sec. II.4, initial step
-        scale = atol + np.abs(y) * rtol
-        d0, d1 = _norm(y / scale), _norm(f / scale)
-        h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
-        y1 = y + h0 * f
-        f1 = fun(t0 + h0, y1)
-        nfev += 1
-        d2 = _norm((f1 - f) / scale) / h0
-        h1 = max(1e-6, h0 * 1e-3) if max(d1, d2) <= 1e-15 else (0.01 / max(d1, d2)) ** 0.2
-        h = min(100 * h0, h1)
-    else:
-        h = first_step
+    h, spent = _first_step(fun, t0, y, f, rtol, atol, first_step)
+    nfev += spent
     t = t0
     nsteps = 0
     message, success = "reached the end", True
     k = np.empty((7, y.size))
     while t < tf:
-        if nsteps >= max_steps:
-            message, success = f"too many steps ({max_steps})", False
-            break
-        if deadline is not None and time.perf_counter() > deadline:
-            message, success = f"wall-time budget ({max_seconds:g} s) exhausted", False
-            break
         h = min(h, tf - t)
-        if h < 1e-12 * max(1.0, abs(t)):
-            message, success = f"step size underflow at t = {t:.6g}", False
+        spent_on = _budget_spent(nsteps, max_steps, deadline, max_seconds, t, h)
+        if spent_on is not None:
+            message, success = spent_on, False
             break
-        k[0] = f
-        for i in range(1, 6):
-            yi = y + h * (np.dot(_A_ROWS[i], k[:i]))
-            k[i] = fun(t + _C[i] * h, yi)
-        y_new = y + h * np.dot(_B, k[:6])
-        f_new = fun(t + h, y_new)
-        k[6] = f_new
+        y_new, f_new = _stages(fun, t, y, f, h, k)
         nfev += 6
         if not (np.isfinite(y_new).all() and np.isfinite(f_new).all()):
             h *= 0.25
@@ -149,9 +173,7 @@ def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1
                 message, success = f"non-finite state at t = {t:.6g}", False
                 break
             continue
-        err = h * np.dot(_E, k)
-        scale = atol + rtol * np.maximum(np.abs(y), np.abs(y_new))
-        en = _norm(err / scale)
+        en = _error_norm(h, k, y, y_new, rtol, atol)
         if en > 1.0:
             h *= max(0.2, 0.9 * en ** -0.2)
             continue
@@ -207,8 +229,6 @@ def dopri5_fast(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(),
     there moves results by the tolerance, not by round-off). Issue 16: events and
     sampling were ~40 % of a single run's time.
     """
-    import time
-
     deadline = None if max_seconds is None else time.perf_counter() + max_seconds
     t0, tf = map(float, t_span)
     y = np.asarray(y0, dtype=float).copy()
@@ -224,53 +244,28 @@ def dopri5_fast(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(),
     yl = y.tolist()
     g_prev = [g(t0, yl) for g in events]
     t_events: list[list[float]] = [[] for _ in events]
-    if first_step is None:  # Hairer et al., sec. II.4, initial step
-        scale = atol + np.abs(y) * rtol
-        d0, d1 = _norm(y / scale), _norm(f / scale)
-        h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
-        y1 = y + h0 * f
-        f1 = fun(t0 + h0, y1)
-        nfev += 1
-        d2 = _norm((f1 - f) / scale) / h0
-        h1 = max(1e-6, h0 * 1e-3) if max(d1, d2) <= 1e-15 else (0.01 / max(d1, d2)) ** 0.2
-        h = min(100 * h0, h1)
-    else:
-        h = first_step
-    C = _C.tolist()
+    h, spent = _first_step(fun, t0, y, f, rtol, atol, first_step)
+    nfev += spent
     steps: list[tuple] = []  # (samples, t, h, y, y_new, _P^T K) of steps with samples
     t = t0
     nsteps = 0
     message, success = "reached the end", True
     k = np.empty((7, y.size))
-    isfinite_ = np.isfinite
     while t < tf:
-        if nsteps >= max_steps:
-            message, success = f"too many steps ({max_steps})", False
-            break
-        if deadline is not None and time.perf_counter() > deadline:
-            message, success = f"wall-time budget ({max_seconds:g} s) exhausted", False
-            break
         h = min(h, tf - t)
-        if h < 1e-12 * max(1.0, abs(t)):
-            message, success = f"step size underflow at t = {t:.6g}", False
+        spent_on = _budget_spent(nsteps, max_steps, deadline, max_seconds, t, h)
+        if spent_on is not None:
+            message, success = spent_on, False
             break
-        k[0] = f
-        for i in range(1, 6):
-            yi = y + h * (np.dot(_A_ROWS[i], k[:i]))
-            k[i] = fun(t + C[i] * h, yi)
-        y_new = y + h * np.dot(_B, k[:6])
-        f_new = fun(t + h, y_new)
-        k[6] = f_new
+        y_new, f_new = _stages(fun, t, y, f, h, k)
         nfev += 6
-        if not (isfinite_(y_new).all() and isfinite_(f_new).all()):
+        if not (np.isfinite(y_new).all() and np.isfinite(f_new).all()):
             h *= 0.25
             if h < 1e-9:
                 message, success = f"non-finite state at t = {t:.6g}", False
                 break
             continue
-        err = h * np.dot(_E, k)
-        scale = atol + rtol * np.maximum(np.abs(y), np.abs(y_new))
-        en = _norm(err / scale)
+        en = _error_norm(h, k, y, y_new, rtol, atol)
         if en > 1.0:
             h *= max(0.2, 0.9 * en ** -0.2)
             continue
@@ -377,8 +372,6 @@ def dopri5_rows(rhs, events, Y0, t_eval, rtol=1e-6, atol=1e-8, max_steps=1_000_0
 
     Returns ``(results, wall)``: one :class:`RowsResult` per row and the wall time [s].
     """
-    import time
-
     t_eval = np.asarray(t_eval, float)
     n_out = t_eval.size
     tf = float(t_eval[-1])
