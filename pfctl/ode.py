@@ -127,6 +127,83 @@ def _error_norm(h, k, y, y_new, rtol, atol):
     return _norm(h * np.dot(_E, k) / scale)
 
 
+def _first_event(events, g_prev, t, t_new, y_end, y, h, k, as_list):
+    """The earliest event crossing in the step ``(t, t_new)`` as ``(time, index)``, or None;
+    ``g_prev`` (each event's value at ``t``) becomes the values at ``t_new``, ``y_end`` the
+    state there (a list where ``as_list``)."""
+    hit = None
+    for j, g in enumerate(events):
+        gv = g(t_new, y_end)
+        if g_prev[j] >= 0 > gv:
+            hi = _crossing(g, t, t_new, y, h, k, as_list)
+            if hit is None or hi < hit[0]:
+                hit = (hi, j)
+        g_prev[j] = gv
+    return hit
+
+
+def _crossing(g, t, t_new, y, h, k, as_list):
+    """Where the event ``g`` crosses zero downwards in the step ``(t, t_new)``: 50
+    bisections on the step's continuous extension (``as_list``: ``g`` takes the state as a
+    list of floats, :func:`dopri5_fast`'s events); the right end of the last bracket."""
+    lo, hi = t, t_new
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        x = _dense(y, h, k, (mid - t) / h)
+        if g(mid, x.tolist() if as_list else x) >= 0:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+class _Steps:
+    """The accepted steps of one DOPRI5 run from ``(t0, y, f = fun(t0, y))`` towards
+    ``tf`` (step control, budgets, retreat on a non-finite state), for :func:`dopri5` and
+    :func:`dopri5_fast`, which differ only in what they do with a step (events, samples).
+
+    Iterating yields ``(t, h, y, y_new, k)`` per accepted step (``k`` the stages, reused by
+    the next step: read them before asking for it); a consumer that stops early breaks.
+    ``nfev``, ``nsteps``, ``success`` and ``message`` say how the steps ended."""
+
+    def __init__(self, fun, t0, tf, y, f, rtol, atol, first_step, max_steps, deadline,
+                 max_seconds):
+        self.fun, self.t0, self.tf, self.y, self.f = fun, t0, tf, y, f
+        self.rtol, self.atol = rtol, atol
+        self.max_steps, self.deadline, self.max_seconds = max_steps, deadline, max_seconds
+        self.h, self.nfev = _first_step(fun, t0, y, f, rtol, atol, first_step)
+        self.nsteps = 0
+        self.success, self.message = True, "reached the end"
+
+    def __iter__(self):
+        fun, tf, rtol, atol = self.fun, self.tf, self.rtol, self.atol
+        t, y, f, h = self.t0, self.y, self.f, self.h
+        k = np.empty((7, y.size))
+        while t < tf:
+            h = min(h, tf - t)
+            spent_on = _budget_spent(self.nsteps, self.max_steps, self.deadline,
+                                     self.max_seconds, t, h)
+            if spent_on is not None:
+                self.success, self.message = False, spent_on
+                return
+            y_new, f_new = _stages(fun, t, y, f, h, k)
+            self.nfev += 6
+            if not (np.isfinite(y_new).all() and np.isfinite(f_new).all()):
+                h *= 0.25
+                if h < 1e-9:
+                    self.success, self.message = False, f"non-finite state at t = {t:.6g}"
+                    return
+                continue
+            en = _error_norm(h, k, y, y_new, rtol, atol)
+            if en > 1.0:
+                h *= max(0.2, 0.9 * en ** -0.2)
+                continue
+            self.nsteps += 1
+            yield t, h, y, y_new, k
+            fac = min(10.0, 0.9 * en ** -0.2) if en > 0 else 10.0
+            t, y, f = t + h, y_new, f_new
+            h *= fac
+
+
 def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1_000_000,
            first_step=None, max_seconds=None) -> OdeResult:
     """Integrate ``y' = fun(t, y)`` over ``t_span``; samples at ``t_eval``.
@@ -142,6 +219,7 @@ def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1
     t0, tf = map(float, t_span)
     y = np.asarray(y0, dtype=float).copy()
     t_eval = np.asarray(t_eval, dtype=float)
+    n_states = y.size
     out_t, out_y = [], []
     k_out = 0
     n_eval = len(t_eval)
@@ -153,47 +231,12 @@ def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1
     nfev = 1
     g_prev = [g(t0, y) for g in events]
     t_events: list[list[float]] = [[] for _ in events]
-    h, spent = _first_step(fun, t0, y, f, rtol, atol, first_step)
-    nfev += spent
-    t = t0
-    nsteps = 0
-    message, success = "reached the end", True
-    k = np.empty((7, y.size))
-    while t < tf:
-        h = min(h, tf - t)
-        spent_on = _budget_spent(nsteps, max_steps, deadline, max_seconds, t, h)
-        if spent_on is not None:
-            message, success = spent_on, False
-            break
-        y_new, f_new = _stages(fun, t, y, f, h, k)
-        nfev += 6
-        if not (np.isfinite(y_new).all() and np.isfinite(f_new).all()):
-            h *= 0.25
-            if h < 1e-9:
-                message, success = f"non-finite state at t = {t:.6g}", False
-                break
-            continue
-        en = _error_norm(h, k, y, y_new, rtol, atol)
-        if en > 1.0:
-            h *= max(0.2, 0.9 * en ** -0.2)
-            continue
+    run = _Steps(fun, t0, tf, y, f, rtol, atol, first_step, max_steps, deadline,
+                 max_seconds)
+    message = None
+    for t, h, y, y_new, k in run:
         t_new = t + h
-        nsteps += 1
-        # events on the interpolant
-        hit = None
-        for j, g in enumerate(events):
-            gv = g(t_new, y_new)
-            if g_prev[j] >= 0 > gv:
-                lo, hi = t, t_new
-                for _ in range(50):
-                    mid = 0.5 * (lo + hi)
-                    if g(mid, _dense(y, h, k, (mid - t) / h)) >= 0:
-                        lo = mid
-                    else:
-                        hi = mid
-                if hit is None or hi < hit[0]:
-                    hit = (hi, j)
-            g_prev[j] = gv
+        hit = _first_event(events, g_prev, t, t_new, y_new, y, h, k, as_list=False)
         t_stop = hit[0] if hit else t_new
         k_new = k_out
         while k_new < n_eval and t_eval[k_new] <= t_stop + 1e-12:
@@ -209,11 +252,9 @@ def dopri5(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(), max_steps=1
             t_events[hit[1]].append(hit[0])
             message = "event"
             break
-        fac = min(10.0, 0.9 * en ** -0.2) if en > 0 else 10.0
-        t, y, f = t_new, y_new, f_new
-        h *= fac
-    return OdeResult(np.array(out_t), np.array(out_y, float).reshape(len(out_t), y.size),
-                     [np.array(e) for e in t_events], nfev, nsteps, success, message)
+    return OdeResult(np.array(out_t), np.array(out_y, float).reshape(len(out_t), n_states),
+                     [np.array(e) for e in t_events], nfev + run.nfev, run.nsteps,
+                     run.success, message or run.message)
 
 
 def dopri5_fast(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(),
@@ -244,48 +285,13 @@ def dopri5_fast(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(),
     yl = y.tolist()
     g_prev = [g(t0, yl) for g in events]
     t_events: list[list[float]] = [[] for _ in events]
-    h, spent = _first_step(fun, t0, y, f, rtol, atol, first_step)
-    nfev += spent
     steps: list[tuple] = []  # (samples, t, h, y, y_new, _P^T K) of steps with samples
-    t = t0
-    nsteps = 0
-    message, success = "reached the end", True
-    k = np.empty((7, y.size))
-    while t < tf:
-        h = min(h, tf - t)
-        spent_on = _budget_spent(nsteps, max_steps, deadline, max_seconds, t, h)
-        if spent_on is not None:
-            message, success = spent_on, False
-            break
-        y_new, f_new = _stages(fun, t, y, f, h, k)
-        nfev += 6
-        if not (np.isfinite(y_new).all() and np.isfinite(f_new).all()):
-            h *= 0.25
-            if h < 1e-9:
-                message, success = f"non-finite state at t = {t:.6g}", False
-                break
-            continue
-        en = _error_norm(h, k, y, y_new, rtol, atol)
-        if en > 1.0:
-            h *= max(0.2, 0.9 * en ** -0.2)
-            continue
+    run = _Steps(fun, t0, tf, y, f, rtol, atol, first_step, max_steps, deadline,
+                 max_seconds)
+    message = None
+    for t, h, y, y_new, k in run:
         t_new = t + h
-        nsteps += 1
-        hit = None
-        yl_new = y_new.tolist()
-        for j, g in enumerate(events):
-            gv = g(t_new, yl_new)
-            if g_prev[j] >= 0 > gv:
-                lo, hi = t, t_new
-                for _ in range(50):  # once per run (terminal events): dopri5's numpy form
-                    mid = 0.5 * (lo + hi)
-                    if g(mid, _dense(y, h, k, (mid - t) / h).tolist()) >= 0:
-                        lo = mid
-                    else:
-                        hi = mid
-                if hit is None or hi < hit[0]:
-                    hit = (hi, j)
-            g_prev[j] = gv
+        hit = _first_event(events, g_prev, t, t_new, y_new.tolist(), y, h, k, as_list=True)
         t_stop = hit[0] if hit else t_new
         k_new = k_out
         while k_new < n_eval and te_list[k_new] <= t_stop + 1e-12:
@@ -297,10 +303,7 @@ def dopri5_fast(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(),
             t_events[hit[1]].append(hit[0])
             message = "event"
             break
-        fac = min(10.0, 0.9 * en ** -0.2) if en > 0 else 10.0
-        t, y, f = t_new, y_new, f_new
-        h *= fac
-    out_y = np.empty((k_out, y.size))
+    out_y = np.empty((k_out, np.size(y0)))
     out_y[:n_first] = np.asarray(y0, dtype=float)
     if steps:
         cols = list(zip(*steps))
@@ -315,8 +318,8 @@ def dopri5_fast(fun, t_span, y0, t_eval, rtol=1e-6, atol=1e-8, events=(),
         at_end = te[:, 0] >= (T0 + H)[:, 0]
         ys[at_end] = Y1[at_end]
         out_y[n_first:] = ys
-    return OdeResult(t_eval[:k_out].copy(), out_y, [np.array(e) for e in t_events], nfev,
-                     nsteps, success, message)
+    return OdeResult(t_eval[:k_out].copy(), out_y, [np.array(e) for e in t_events],
+                     nfev + run.nfev, run.nsteps, run.success, message or run.message)
 
 
 # --------------------------------------------------------------------------- many rows
