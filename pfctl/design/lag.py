@@ -160,7 +160,8 @@ def t_max(design, vessel, kin=None, kappas=(), solver: bool = True,
     loc = float("inf")
     if kin is not None and len(kappas):
         lins = sampled.local_models(design, vessel, kin, kappas)
-        loc = sampled.first_failure(lambda T: -local_abscissa(lins, T), T_LO, T_HI, RTOL)
+        loc = sampled.first_failure(lambda T: -local_abscissa(lins, T), T_LO, T_HI, RTOL,
+                                    start=vel if vel > 0 else None)
     return dict(velocity=float(vel), local=float(loc), T_lag_max=float(min(vel, loc)))
 
 
@@ -185,12 +186,15 @@ def velocity_t_max(mo: sampled.Models, T_up: float) -> float:
     with a kink at it, where ``X`` leaves its lower bound; on the passing side when
     there are no two failing ones), each aimed ``0.45 RTOL`` below the estimated root,
     and a probe ``0.9 RTOL`` above every passing period, until a passing and a failing
-    period are within ``RTOL``. The passing end is confirmed by
-    :func:`velocity_certificate` itself (stepping down by ``RTOL`` at most three times if
-    the solve there fails). If a margin solve fails or :data:`MAX_MARGIN_SOLVES` do not
-    close the bracket (never seen), the scan of
+    period are within ``RTOL``. The passing end is confirmed without a further solve by
+    :func:`velocity_margin` on the ``X`` of its own margin solve (``I <= X`` with the
+    vertex decay LMIs ``<= -s I``, ``s > 0``: a feasible point of the LMI of
+    :func:`velocity_certificate`), else by :func:`velocity_certificate` itself (stepping
+    down by ``RTOL`` at most three times if the solve there fails). If a margin solve
+    fails or :data:`MAX_MARGIN_SOLVES` do not close the bracket (never seen), the scan of
     :func:`pfctl.design.sampled.first_failure` on :func:`velocity_certificate` decides,
-    as before. paper_circle: 4 margin solves and one confirmation instead of 34 solves.
+    as before. paper_circle: 4 margin solves and a solver-free recheck instead of 34
+    solves.
     """
     from .lmi_direct import common_lyapunov_margin
 
@@ -198,8 +202,10 @@ def velocity_t_max(mo: sampled.Models, T_up: float) -> float:
         return sampled.first_failure(lambda T: velocity_certificate(mo, T)[0], T_LO, T_HI,
                                      RTOL)
 
+    Xs: dict = {}  # the margin solves' X, by period
+
     def g(T):
-        s = common_lyapunov_margin(vertex_matrices(mo, T), LAG_DECAY)[1]
+        _, s, Xs[T], _ = common_lyapunov_margin(vertex_matrices(mo, T), LAG_DECAY)
         return None if s is None else float(s)
 
     if not (np.isfinite(T_up) and T_LO < T_up < T_HI):
@@ -248,6 +254,8 @@ def velocity_t_max(mo: sampled.Models, T_up: float) -> float:
     else:
         return scan()
     T = lo
+    if Xs.get(T) is not None and velocity_margin(mo, T, Xs[T]) > 0:
+        return float(T)  # the margin solve's own X, rechecked: no further solve
     for _ in range(4):
         if velocity_certificate(mo, T)[0] > 0:
             return float(T)

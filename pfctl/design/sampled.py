@@ -32,6 +32,7 @@ import numpy as np
 from . import lyap
 from .hold import EIG_COND_MAX, hold_blocks, hold_factory  # noqa: F401 - re-exported
 from .polytope import distinct, interpolate_W, sym
+from .scan import SCAN_FACTOR, first_failure, refine  # noqa: F401 - re-exported
 
 GRID_POINTS = 1001
 """Default number of ``p`` values per ``q`` corner (the same as ``verify.grid_points``)."""
@@ -325,86 +326,26 @@ def recheck_T(design, vessel, T: float, delay: float = 0.0, kin=None, kappas=(),
     return float(margin)
 
 
-SCAN_FACTOR = 2.0
-"""Ratio of successive periods of the scan in :func:`first_failure`."""
-
-
-def first_failure(margin, T_lo: float = 1e-3, T_hi: float = 1e3, rtol: float = 1e-3) -> float:
-    """Largest ``T`` [s] such that ``margin`` is positive on a scan up to it.
-
-    A geometric scan (factor :data:`SCAN_FACTOR`) from ``T_lo`` finds the first failing
-    period; the bracket ``[lo, hi]`` (``margin(lo) > 0 >= margin(hi)``) is then refined
-    to relative width ``rtol`` by a secant step followed by a probe ``0.9 rtol lo`` on
-    the other side of it (the margin is smooth in ``T``, so one or two secant steps land
-    within the tolerance and the probe closes the bracket); a bisection step replaces the
-    secant whenever the previous step shrank the bracket by less than half. The returned
-    period always passed (``margin > 0``). 0.0 if ``T_lo`` fails, ``T_hi`` capped. A
-    non-finite margin (the centre matrix not Schur) counts as -1.
-    """
-    def g(T):
-        v = float(margin(T))
-        return v if np.isfinite(v) else -1.0
-
-    g_lo = g(T_lo)
-    if g_lo <= 0:
-        return 0.0
-    lo, hi = T_lo, T_lo * SCAN_FACTOR
-    g_hi = g(hi)
-    while g_hi > 0:
-        lo, g_lo = hi, g_hi
-        hi = hi * SCAN_FACTOR
-        if hi > T_hi:
-            return float(lo)
-        g_hi = g(hi)
-    return refine(g, lo, g_lo, hi, g_hi, rtol)
-
-
-def refine(g, lo: float, g_lo: float, hi: float, g_hi: float, rtol: float = 1e-3) -> float:
-    """The refinement of :func:`first_failure` on a bracket ``g(lo) = g_lo > 0 >= g_hi =
-    g(hi)``, ``lo < hi``: secant steps, each followed by a probe ``0.9 rtol t`` on the other
-    side, a bisection step whenever the previous step shrank the bracket by less than half
-    or ``g_hi <= -1`` (no value to interpolate). Returns the end that passed once the
-    bracket is within ``rtol`` relative [s]."""
-    prev = np.inf
-    while hi - lo > rtol * lo:
-        w = hi - lo
-        if w > 0.5 * prev or g_hi <= -1.0:
-            t = 0.5 * (lo + hi)
-        else:
-            t = lo + g_lo * w / (g_lo - g_hi)
-            t = min(max(t, lo + 0.01 * w), hi - 0.01 * w)
-        prev = w
-        gt = g(t)
-        if gt > 0:
-            lo, g_lo = t, gt
-            probe = t + 0.9 * rtol * t
-        else:
-            hi, g_hi = t, gt
-            probe = t - 0.9 * rtol * t
-        if lo < probe < hi:
-            gp = g(probe)
-            if gp > 0:
-                lo, g_lo = probe, gp
-            else:
-                hi, g_hi = probe, gp
-    return float(lo)
-
-
 def t_max(design, vessel, delay: float = 0.0, delay_samples: float | None = None,
           kin=None, kappas=(), rtol: float = 1e-3, T_lo: float = 1e-3, T_hi: float = 1e3,
-          n_grid: int = GRID_POINTS, prepared: Models | None = None) -> dict:
+          n_grid: int = GRID_POINTS, prepared: Models | None = None,
+          start: float | None = None, local: tuple | None = None) -> dict:
     """Largest certified sample period [s]: velocity loop, whole loop locally, and both.
 
     ``delay`` [s] fixed, or ``delay_samples`` (delay ``= delay_samples * T``) when given.
-    For a fixed delay the scan starts at ``max(T_lo, delay)`` (one sample of delay):
-    ``T_max`` is the end of the certified interval of periods that starts there. Shorter
-    periods put more inputs in flight and enlarge the Lyapunov matrix, whose condition
-    number scales the cover; they are judged by :func:`recheck_T` at the configured
-    period (verify requires both). Returns ``dict(velocity=..., local=..., T_max=...)``;
-    ``local`` is ``inf`` without ``kin``. The velocity-loop value uses the cover of
-    :func:`check`, so it holds on the whole ``p`` range; the local one is exact for the
-    linearization. The models (and the local linearizations) are built once and reused
-    for every period.
+    For a fixed delay the ladder of :func:`first_failure` starts at ``max(T_lo, delay)``
+    (one sample of delay): ``T_max`` is the end of a certified interval of periods above
+    it. Shorter periods put more inputs in flight and enlarge the Lyapunov matrix, whose
+    condition number scales the cover; they are judged by :func:`recheck_T` at the
+    configured period (verify requires both). Returns ``dict(velocity=..., local=...,
+    T_max=...)``; ``local`` is ``inf`` without ``kin``. The velocity-loop value uses the
+    cover of :func:`check`, so it holds on the whole ``p`` range; the local one is exact
+    for the linearization. The models (and the local linearizations, ``local``: their
+    :func:`local_models` when already built) are built once and reused for every period.
+    ``start`` [s]: where the velocity loop's search begins (a guess of ``T_max``, e.g. a
+    related search's result; it changes the work, not the bracket, where the margin
+    changes sign once on the ladder); the whole loop's begins at the velocity loop's
+    result.
     """
     if delay_samples is None and delay > 0:
         T_lo = max(T_lo, delay)
@@ -414,13 +355,13 @@ def t_max(design, vessel, delay: float = 0.0, delay_samples: float | None = None
 
     mo = prepared if prepared is not None else models(design, vessel, n_grid)
     vel = first_failure(lambda T: check(design, vessel, T, d_of(T), prepared=mo,
-                                        spectral=False).margin, T_lo, T_hi, rtol)
+                                        spectral=False).margin, T_lo, T_hi, rtol, start)
     loc = np.inf
     if kin is not None and len(kappas):
-        lin = local_models(design, vessel, kin, kappas)
+        lin = local if local is not None else local_models(design, vessel, kin, kappas)
         loc = first_failure(lambda T: 1.0 - local_radius(design, vessel, kin, kappas, T,
                                                          d_of(T), prepared=lin),
-                            T_lo, T_hi, rtol)
+                            T_lo, T_hi, rtol, vel if vel > 0 else start)
     return dict(velocity=float(vel), local=float(loc), T_max=float(min(vel, loc)))
 
 
@@ -545,8 +486,13 @@ def summary(design, vessel, kin, kappas, sample_time: float = 0.0,
     if delay > 0:
         runs.append(("configured", dict(delay=float(delay))))
     mo = models(design, vessel)  # shared by every t_max and recheck below
+    lin = local_models(design, vessel, kin, kappas) if kin is not None and len(kappas) \
+        else None
+    start = None  # each search begins at the previous one's T_max
     for key, d in runs:
-        r = t_max(design, vessel, **d, **kw, prepared=mo)  # type: ignore[arg-type]
+        r = t_max(design, vessel, **d, **kw, prepared=mo, start=start,  # type: ignore[arg-type]
+                  local=lin)
+        start = r["T_max"] if r["T_max"] > 0 else start
         out[f"T_max_{key}"] = r["T_max"]
         out[f"T_max_{key}_velocity"] = r["velocity"]
         out[f"T_max_{key}_local"] = r["local"]
