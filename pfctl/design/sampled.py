@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import lyap
+from .gridnorms import COARSE_STEP, line_maxima, norm2
 from .hold import EIG_COND_MAX, hold_blocks, hold_factory  # noqa: F401 - re-exported
 from .polytope import distinct, interpolate_W, sym
 from .scan import SCAN_FACTOR, first_failure, refine  # noqa: F401 - re-exported
@@ -114,13 +115,6 @@ def loop_matrix(A, B, K, T: float, delay: float, B0=None, K0=None,
         for j in range(1, nh):
             Psi[..., col(j + 1), col(j)] = np.eye(r)
     return Psi
-
-
-def norm2(M: np.ndarray) -> np.ndarray:
-    """Spectral norms of a stack (..., n, k): ``sqrt(lambda_max(M^T M))`` (a symmetric
-    eigenvalue problem, faster than the SVD of ``np.linalg.norm(M, 2)``)."""
-    G = np.swapaxes(M, -1, -2) @ M
-    return np.sqrt(np.maximum(np.linalg.eigvalsh(G)[..., -1], 0.0))
 
 
 @dataclass(frozen=True)
@@ -250,8 +244,18 @@ def models(design, vessel, n_grid: int = GRID_POINTS) -> Models:
                   tuple(hold_factory(A, B) for A, B, _ in mats + (mid_m,)))
 
 
+def centre_radius(mo: Models, T: float, delay: float) -> float:
+    """Spectral radius of ``Psi`` at the middle of the range (first ``q`` corner): one
+    small eigenvalue problem. :func:`check` needs it below one (else its margin is
+    ``-inf``), so its crossing is an upper end of the velocity loop's ``T_max``."""
+    Am, Bm, Km = mo.mid
+    Psi_c = loop_matrix(Am, Bm, Km, T, delay, hold=mo.holds[-1] if mo.holds else None)
+    return float(max(abs(np.linalg.eigvals(Psi_c))))
+
+
 def check(design, vessel, T: float, delay: float = 0.0, n_grid: int = GRID_POINTS,
-          prepared: Models | None = None, spectral: bool = True) -> SampledCertificate:
+          prepared: Models | None = None, spectral: bool = True,
+          every_norm: bool = False) -> SampledCertificate:
     """Check the sampled-data certificate at period ``T`` [s] and delay [s].
 
     ``X`` solves ``Psi_c^T X Psi_c - X = -I`` at the middle of the ``p`` range (first
@@ -265,6 +269,9 @@ def check(design, vessel, T: float, delay: float = 0.0, n_grid: int = GRID_POINT
     :func:`models` of ``design`` (reused by :func:`t_max` across periods; else built
     here on ``n_grid`` points). ``spectral`` False: the spectral radius (a report, not
     part of the margin) is not computed (``nan``; :func:`t_max` needs the margin only).
+    The maxima over the grid come from :func:`pfctl.design.gridnorms.line_maxima`
+    (exact norms only where an upper bound reaches the maximum; the same floats);
+    ``every_norm`` True computes every norm instead (the reference, for the tests).
     """
     mo = prepared if prepared is not None else models(design, vessel, n_grid)
     p = mo.p
@@ -287,42 +294,42 @@ def check(design, vessel, T: float, delay: float = 0.0, n_grid: int = GRID_POINT
         sr = float("nan")
     for i, (As, Bs, Ks) in enumerate(mo.lines):
         Psis = loop_matrix(As, Bs, Ks, T, delay, hold=hold[i])
-        rho = norm2(Xh @ Psis @ Xhi)
         if spectral:
             sr = max(sr, float(np.abs(np.linalg.eigvals(Psis)).max()))
-        if rho.max() > rho_grid:
-            rho_grid, worst = float(rho.max()), float(p[np.argmax(rho)])
+        extra = Ml = Mh = None
         if p.size > 1:
-            hlam = _derivative_bound(As, Bs, Ks, T, delay,
-                                     mo.norms[i] if mo.norms else None)
+            extra = 0.5 * cX * _derivative_bound(As, Bs, Ks, T, delay,
+                                                 mo.norms[i] if mo.norms else None)
             n3 = As.shape[1]
             if Psis.shape[1] > n3:  # the rows of the inputs in flight, swapped
                 lo_mix, hi_mix = Psis[:-1].copy(), Psis[1:].copy()
                 lo_mix[:, n3:], hi_mix[:, n3:] = Psis[1:, n3:], Psis[:-1, n3:]
-                r_lo = np.maximum(rho[:-1], norm2(Xh @ lo_mix @ Xhi))
-                r_hi = np.maximum(rho[1:], norm2(Xh @ hi_mix @ Xhi))
-            else:  # none (no delay, no hold states): the mixes are the grid's own matrices
-                r_lo, r_hi = rho[:-1], rho[1:]
-            cover = 0.5 * (r_lo + r_hi) + 0.5 * cX * hlam
-            rho_bound = max(rho_bound, float(cover.max()), float(rho.max()))
-        else:
-            rho_bound = max(rho_bound, float(rho.max()))
+                Ml, Mh = Xh @ lo_mix @ Xhi, Xh @ hi_mix @ Xhi
+            # else none (no delay, no hold states): the mixes are the grid's own matrices
+        rho_max, j, cover_max = line_maxima(Xh @ Psis @ Xhi, Ml, Mh, extra,
+                                            step=p.size if every_norm else COARSE_STEP)
+        if rho_max > rho_grid:
+            rho_grid, worst = rho_max, float(p[j])
+        rho_bound = max(rho_bound, cover_max, rho_max)
     return SampledCertificate(float(T), float(delay), 1.0 - rho_bound, rho_grid, rho_bound,
                               sr, worst, nh, X)
 
 
 def recheck_T(design, vessel, T: float, delay: float = 0.0, kin=None, kappas=(),
-              n_grid: int = GRID_POINTS, prepared: Models | None = None) -> float:
+              n_grid: int = GRID_POINTS, prepared: Models | None = None,
+              local: tuple | None = None) -> float:
     """Margin of the sampled-data certificate at ``T`` [s] and ``delay`` [s] (solver-free).
 
     The velocity-loop margin ``1 - rho_bound`` (positive: ``Psi(p)^T X Psi(p) < X`` on the
     whole ``p`` range, every ``q`` corner); with a kinematic law ``kin`` and the path's
     curvatures ``kappas`` also the local whole-loop margin ``1 - local_radius``, and the
-    smaller of the two is returned. ``prepared``: the :func:`models` on ``n_grid`` points.
+    smaller of the two is returned. ``prepared``: the :func:`models` on ``n_grid`` points;
+    ``local``: the :func:`local_models` of ``kappas``.
     """
     margin = check(design, vessel, T, delay, n_grid, prepared=prepared).margin
     if kin is not None and len(kappas):
-        margin = min(margin, 1.0 - local_radius(design, vessel, kin, kappas, T, delay))
+        margin = min(margin, 1.0 - local_radius(design, vessel, kin, kappas, T, delay,
+                                                prepared=local))
     return float(margin)
 
 
@@ -344,8 +351,9 @@ def t_max(design, vessel, delay: float = 0.0, delay_samples: float | None = None
     :func:`local_models` when already built) are built once and reused for every period.
     ``start`` [s]: where the velocity loop's search begins (a guess of ``T_max``, e.g. a
     related search's result; it changes the work, not the bracket, where the margin
-    changes sign once on the ladder); the whole loop's begins at the velocity loop's
-    result.
+    changes sign once on the ladder); without it, the ladder period below the loss of
+    stability of the centre matrix (:func:`centre_radius`, a necessary condition of
+    :func:`check`, cheap). The whole loop's search begins at the velocity loop's result.
     """
     if delay_samples is None and delay > 0:
         T_lo = max(T_lo, delay)
@@ -354,6 +362,9 @@ def t_max(design, vessel, delay: float = 0.0, delay_samples: float | None = None
         return delay_samples * T if delay_samples is not None else delay
 
     mo = prepared if prepared is not None else models(design, vessel, n_grid)
+    if start is None:  # the ladder period below the centre matrix's loss of stability
+        start = first_failure(lambda T: 1.0 - centre_radius(mo, T, d_of(T)), T_lo, T_hi,
+                              rtol=1.0)
     vel = first_failure(lambda T: check(design, vessel, T, d_of(T), prepared=mo,
                                         spectral=False).margin, T_lo, T_hi, rtol, start)
     loc = np.inf
@@ -504,9 +515,14 @@ def summary(design, vessel, kin, kappas, sample_time: float = 0.0,
         out.pop(f"T_max_configured{key}", None)
     out["T_max_delay"] = float(delay)
     T = REPORT_SAMPLE_TIME
-    out["margin_10hz_no_delay"] = recheck_T(design, vessel, T, 0.0, kin, kappas, prepared=mo)
-    out["margin_10hz_one_sample"] = recheck_T(design, vessel, T, T, kin, kappas, prepared=mo)
-    if sample_time > 0:
+    out["margin_10hz_no_delay"] = recheck_T(design, vessel, T, 0.0, kin, kappas, prepared=mo,
+                                            local=lin)
+    out["margin_10hz_one_sample"] = recheck_T(design, vessel, T, T, kin, kappas, prepared=mo,
+                                              local=lin)
+    same = {(T, 0.0): "margin_10hz_no_delay", (T, T): "margin_10hz_one_sample"}
+    if sample_time > 0 and (float(sample_time), float(delay)) in same:  # computed above
+        out["sampling_margin"] = out[same[float(sample_time), float(delay)]]
+    elif sample_time > 0:
         out["sampling_margin"] = recheck_T(design, vessel, sample_time, delay, kin, kappas,
-                                           prepared=mo)
+                                           prepared=mo, local=lin)
     return out
