@@ -269,11 +269,15 @@ def unstable_velocity(design, vessel, n_grid: int = 201, T_hi: float = T_HI) -> 
     (every ``q`` corner): the loss of stability the certificate is compared with."""
     mo = sampled.models(design, vessel, n_grid)
 
-    def margin(T):
-        return -max(float(np.linalg.eigvals(augmented(A, B, K, T)).real.max())
+    def margin(T, step=1):
+        return -max(float(np.linalg.eigvals(augmented(A[::step], B[::step], K[::step],
+                                                      T)).real.max())
                     for A, B, K in mo.lines)
 
-    return sampled.first_failure(margin, T_LO, T_hi, RTOL)
+    # the search starts at the ladder period below the crossing of every 10th point
+    # (a subset of the grid: at or above the whole grid's crossing)
+    start = sampled.first_failure(lambda T: margin(T, 10), T_LO, T_hi, 1.0)
+    return sampled.first_failure(margin, T_LO, T_hi, RTOL, start=start)
 
 
 def recheck(design, vessel, T: float, kin=None, kappas=(), X=None) -> dict:
