@@ -36,7 +36,12 @@ def parse_spec_text(text: str, source: str | None = None):
 
 
 def run_design(config, out=None) -> dict:
-    """``pfctl design``: solve, recheck, write ``design.h5``."""
+    """``pfctl design``: solve, recheck, write ``design.h5``: the gains and the
+    certificates they are designed by (C.2/C.3 and the SI recheck, the thruster lag's
+    ``T_lag_max``, the sampled-data ``T_max``). The operating envelope, an analysis of the
+    closed loop, is ``pfctl verify``'s: it searches and proves the level itself (docs/
+    theory.md sec. 6.10.10), unless ``design.envelope`` asks design to pick the guidance
+    for it."""
     from .design.synthesis import synthesize
 
     spec, text = load_spec(config)
@@ -47,7 +52,6 @@ def run_design(config, out=None) -> dict:
     if spec.design.envelope is not None:
         spec, text, tuning = _tune_for_envelope(d, spec, text, config)
         d = synthesize(spec)  # C.1's constants depend on the picked gains
-    d = _with_envelope(d, spec)
     if tuning is not None:
         from dataclasses import replace
 
@@ -94,17 +98,6 @@ def _tune_for_envelope(d, spec, text: str, config):
     tuning = dict(required_decay=want.cross_track_decay, picked=best, candidates=rows,
                   source_sha256=hdf5.sha256_text(text))
     return parse_spec_text(new_text, source=f"{config} (tuned)"), new_text, tuning
-
-
-def _with_envelope(d, spec):
-    """The design with the envelope's level search stored in its attributes (verify then
-    evaluates the thrust bound at the stored level only; docs/theory.md sec. 6.10)."""
-    from dataclasses import replace
-
-    from . import envelope
-
-    extra = envelope.design_attrs(d, spec)
-    return replace(d, attrs={**d.attrs, **extra}) if extra else d
 
 
 def design_summary(d, target) -> dict:

@@ -1,6 +1,6 @@
 """The envelope inside ``pfctl verify`` (issue 14): the block of verify.json, the named
-check, ``start_inside``, the run checked inside the envelope, the level stored by
-``pfctl design`` (and refuted when tampered with), and envelope.png.
+check, ``start_inside``, the run checked inside the envelope, the level verify searches
+(and a level written into design.h5 refuted when tampered with), and envelope.png.
 
 The random starts are drawn exactly as the issue's judging does: uniformly in the box that
 verify.json reports (``s1`` included, at a random target on the path), then simulated and
@@ -51,7 +51,7 @@ def _draw(rng, box, law, path, n):
 
 @pytest.fixture(scope="module")
 def shipped(circle_design, tmp_path_factory):
-    """paper_circle designed (level stored), simulated and verified through the CLI's
+    """paper_circle designed, simulated and verified through the CLI's
     workflows; returns the run directory and its verify.json."""
     import shutil
 
@@ -84,31 +84,43 @@ def test_verify_json_has_the_envelope_block(shipped):
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_design_stores_the_level_and_verify_uses_it(circle_design, config_design):
-    """design.h5 holds the level search; the envelope from the stored limits is the one
-    the search finds (same level, same certified bound)."""
+def test_design_stores_no_level_and_verify_searches_it(circle_design, config_design):
+    """design.h5 holds the gains and their certificates, not the envelope: verify searches
+    and proves the level itself, and a design carrying the level limits (as a sweep's design
+    task attaches them, :func:`pfctl.envelope.design_attrs`) gives the same envelope (same
+    level, same proven bound)."""
+    from dataclasses import replace
+
     from pfctl.workflows import load_run_design
 
     spec, d, _ = load_run_design(circle_design)
-    stored = E.stored_limits(d, spec.verify.envelope_grid)
-    assert stored is not None and stored["thrust"] > 0
-    fresh = E.envelope_of(d, spec, use_stored=False)
-    again = E.envelope_of(d, spec)
-    assert again.level == pytest.approx(fresh.level, rel=1e-12)
-    assert np.allclose(again.thrust_bound, fresh.thrust_bound, rtol=1e-12)
+    assert "envelope_limits" not in d.attrs
+    assert E.stored_limits(d, spec.verify.envelope_grid) is None
+    searched = E.envelope_of(d, spec)
+    extra = E.design_attrs(d, spec)
+    carried = replace(d, attrs={**d.attrs, **extra})
+    assert E.stored_limits(carried, spec.verify.envelope_grid)["thrust"] > 0
+    again = E.envelope_of(carried, spec)
+    assert again.level == pytest.approx(searched.level, rel=1e-12)
+    assert np.allclose(again.thrust_bound, searched.thrust_bound, rtol=1e-12)
     assert again.thrust_bound.max() < 1 - E.SAT_RTOL
 
 
 def test_a_tampered_stored_level_fails_verify(circle_design, copy_run, edit_h5):
-    """Doubling the stored thrust level: verify evaluates the bound there, finds it above
-    the thrusters' limits and fails the envelope check (it does not trust design.h5)."""
+    """A design.h5 given level limits at twice the searched thrust level: verify evaluates
+    the bound there, finds it above the thrusters' limits and fails the envelope check (a
+    level in design.h5 is checked, not trusted)."""
     from pfctl import workflows
+    from pfctl.workflows import load_run_design
 
     run = copy_run(circle_design)
+    spec, d, _ = load_run_design(run)
+    extra = E.design_attrs(d, spec)
+    lim = json.loads(extra["envelope_limits"])
+    lim["thrust"] *= 2.0
     with edit_h5(run / "design.h5") as f:
-        lim = json.loads(f["design"].attrs["envelope_limits"])
-        lim["thrust"] *= 2.0
         f["design"].attrs["envelope_limits"] = json.dumps(lim)
+        f["design"].attrs["envelope_grid"] = extra["envelope_grid"]
     checks, report = workflows.run_verify(run)
     env = next(c for c in checks if c.name == "envelope")
     assert str(env.status) == "fail" and "not certified" in env.summary
@@ -243,8 +255,9 @@ def test_design_for_the_envelope(circle_spec_dict, write_yaml, tmp_path, snapsho
     design, text = read_design(out / "design.h5")
     spec = parse_spec_text(text)
     assert spec.guidance.eps == 40.0 and spec.design.envelope is None
-    assert E.stored_limits(design, spec.verify.envelope_grid)["thrust"] == pytest.approx(
-        tuning["picked"]["level"], rel=1e-9)
+    assert E.stored_limits(design, spec.verify.envelope_grid) is None  # verify's to search
+    assert E.envelope_of(design, spec).level == pytest.approx(tuning["picked"]["level"],
+                                                              rel=1e-9)
     d["design"]["envelope"] = dict(cross_track_decay=0.2, eps=[20.0, 40.0])
     bad = write_yaml(tmp_path, d, name="too_fast.yaml")
     before = snapshot(tmp_path / "none")

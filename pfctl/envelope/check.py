@@ -147,7 +147,8 @@ samples and seed."""
 
 _GRID_MEMO: dict = {}
 """The current law's grid bounds by :func:`_memo_key` and ``(level, grid)``: the level
-the search of ``pfctl design`` ends at is the one verify evaluates (same process)."""
+the search (a sweep's design task, or verify's own) ends at is the one verify then
+evaluates (same process)."""
 
 
 def _memo_key(design, spec, n: int) -> str:
@@ -172,7 +173,9 @@ def _memo_key(design, spec, n: int) -> str:
 
 
 def stored_limits(design, n: int) -> dict | None:
-    """The level limits ``pfctl design`` stored in design.h5 for grid ``n`` (or None)."""
+    """The level limits a design carries for grid ``n`` (or None): a sweep's design task
+    attaches them (:func:`design_attrs`), design.h5 files of earlier versions hold them;
+    ``pfctl design`` no longer stores them (verify searches, docs/theory.md sec. 6.10.10)."""
     import json
 
     a = design.attrs
@@ -183,9 +186,11 @@ def stored_limits(design, n: int) -> dict | None:
 
 
 def design_attrs(design, spec) -> dict:
-    """What ``pfctl design`` stores in design.h5 (``verify.envelope`` on and the law
-    covered): the level limits (the search: verify then evaluates the bound at the level
-    only) and the grid they were found on."""
+    """The level limits of ``design`` (``verify.envelope`` on and the law covered) and the
+    grid they were found on, as attributes a design can carry: a sweep's design task
+    attaches them once per design, so that verify in every worker evaluates the bound at
+    the level only instead of searching (:func:`stored_limits`). The search with
+    :func:`~.level.quick_proof` (:func:`~.level.design_limits`)."""
     import json
 
     if not spec.verify.envelope or LAW_REASON in not_covered(spec):

@@ -492,13 +492,14 @@ QUICK_DEPTH = 4
 
 
 def quick_proof(m: _Model, c: float, curvatures, n: int) -> tuple[np.ndarray, bool]:
-    """:func:`rigorous_bound` for ``pfctl design``'s level: first from a start grid with
-    half the steps and one more bisection (the cells of both nest, and the finest are the
-    same), which proves paper_circle's level in 35 000 cell enclosures instead of 58 000;
-    if that does not prove it, :func:`rigorous_bound` decides. A proof on any grid is a
-    proof. Interval enclosures are inclusion-monotone, so every cell of the standard grid
-    lies in a proven cell of the quick one or is split into the same children (``tests/
-    test_envelope.py``: verify's proof at the stored level holds when this one does).
+    """:func:`rigorous_bound` for the level a sweep's design task attaches: first from a
+    start grid with half the steps and one more bisection (the cells of both nest, and the
+    finest are the same), which proves paper_circle's level in 35 000 cell enclosures
+    instead of 58 000; if that does not prove it, :func:`rigorous_bound` decides. A proof
+    on any grid is a proof. Interval enclosures are inclusion-monotone, so every cell of
+    the standard grid lies in a proven cell of the quick one or is split into the same
+    children (``tests/test_envelope.py``: verify's proof at the attached level holds when
+    this one does).
     The bound returned is the quick grid's (looser for thrusters far from the limit);
     verify reports its own."""
     nq = (n - 1) // 2 + 1
@@ -535,9 +536,10 @@ def curvatures(path) -> tuple:
 
 def design_limits(design, vessel, path, law: KinematicLaw, allocator=None,
                   n: int = 41) -> dict:
-    """The level limits ``pfctl design`` stores (:func:`proven_limits`), without the
-    user-facing box and start check of :func:`compute` (design.h5 keeps the limits only;
-    verify rebuilds the envelope from them)."""
+    """The level limits a sweep's design task attaches to a design (:func:`proven_limits`
+    with :func:`quick_proof`), without the user-facing box and start check of
+    :func:`compute` (verify rebuilds the envelope from them: the same level, since a quick
+    proof implies the standard one and a failed one falls back to it)."""
     m = _model(design, vessel, law, allocator)
     curv = curvatures(path)
     return {k: float(v) for k, v in proven_limits(m, curv, n, quick=True)[0].items()}

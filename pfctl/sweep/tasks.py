@@ -66,8 +66,8 @@ def warm_compiled() -> None:
 def design_task(spec: Spec):
     """Synthesize one design: ``(Design, None)`` or ``(None, (status, reason))``.
 
-    As ``pfctl design`` does, the design carries the envelope's level limits
-    (:func:`pfctl.envelope.design_attrs`, with ``verify.envelope`` on): the level search
+    The design carries the envelope's level limits (:func:`pfctl.envelope.design_attrs`,
+    with ``verify.envelope`` on; ``pfctl design`` leaves the search to verify): the search
     runs once here instead of once in every worker process that verifies a run of it
     (``envelope_of`` memoizes per process only); verify evaluates the bound at the stored
     level, the same level."""
