@@ -79,6 +79,46 @@ def parse(argv: list[str]) -> tuple[str, dict, dict] | None:
     return name, params, flags
 
 
+PYDANTIC_PLUGINS_VARIABLE = "PYDANTIC_DISABLE_PLUGINS"
+"""pydantic's documented switch: ``__all__`` loads no plugin (pydantic.plugin._loader)."""
+
+
+def no_pydantic_plugins() -> bool:
+    """True when no distribution on ``sys.path`` can declare a pydantic plugin.
+
+    What :func:`importlib.metadata.entry_points` would search, read without importing it:
+    the ``entry_points.txt`` of every ``*.dist-info`` / ``*.egg-info`` directory of every
+    ``sys.path`` directory; a plugin is an entry point of the group ``pydantic``, so a file
+    without the word ``pydantic`` declares none. Anything this does not read as
+    importlib.metadata does (another metadata finder on ``sys.meta_path``, a zip or egg on
+    ``sys.path``, a path that is not a string) answers False: pydantic then looks itself.
+    """
+    from importlib.machinery import PathFinder
+
+    if any(getattr(f, "find_distributions", None) is not None and f is not PathFinder
+           for f in sys.meta_path):
+        return False
+    for entry in sys.path:
+        if not isinstance(entry, str) or entry.lower().endswith(".egg"):
+            return False
+        try:
+            names = os.listdir(entry or ".")
+        except OSError:
+            if os.path.isfile(entry):  # a zip archive: importlib.metadata reads inside
+                return False
+            continue  # absent or not a directory (a path hook's name): no distributions
+        for name in names:
+            if not name.lower().endswith((".dist-info", ".egg-info")):
+                continue
+            try:
+                with open(os.path.join(entry or ".", name, "entry_points.txt"), "rb") as fh:
+                    if b"pydantic" in fh.read():
+                        return False
+            except OSError:  # no entry points (or unreadable: importlib.metadata skips it)
+                continue
+    return True
+
+
 def _readable_or_absent(path: Path) -> bool:
     """What click's ``Path(exists=False, readable=True)`` accepts: a path that does not
     exist, or one this process may read."""
@@ -100,12 +140,19 @@ def main(argv: list[str] | None = None) -> None:
     3x3 to a few dozen rows, where threads only contend, and starting OpenBLAS's thread
     pool is half of numpy's import time (~50 ms of ~110 ms on two cores). Set before numpy
     loads (every command imports it lazily).
+
+    pydantic's plugins are switched off (``PYDANTIC_DISABLE_PLUGINS``) when no installed
+    distribution can declare one (:func:`no_pydantic_plugins`): pydantic would find none,
+    after reading every distribution's entry points (~3 ms) at the first validation.
     """
     from .commands import BLAS_THREAD_VARIABLES
 
     for var in BLAS_THREAD_VARIABLES:
         os.environ.setdefault(var, "1")
     line = None if _completing() else parse(sys.argv[1:] if argv is None else argv)
+    if (line is None or line[0] != "simulate") and PYDANTIC_PLUGINS_VARIABLE not in os.environ \
+            and no_pydantic_plugins():  # simulate reads a stored spec without pydantic
+        os.environ[PYDANTIC_PLUGINS_VARIABLE] = "__all__"
     if line is None:
         from .cli import app
 

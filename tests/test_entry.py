@@ -197,3 +197,90 @@ def test_unreadable_existing_path_left_to_typer(tmp_path, monkeypatch):
     assert entry.parse(["simulate", str(run)]) is None
     assert entry.parse(["verify", "--junit", str(run)]) is None
     assert entry.parse(["simulate", str(tmp_path / "absent")]) is not None
+
+
+def _plugin_dir(root: Path) -> Path:
+    """A distribution on a sys.path directory that declares a real pydantic plugin: it
+    records the name of every model whose validator pydantic builds into ``seen.txt``."""
+    root.mkdir()
+    (root / "pfctl_probe_plugin.py").write_text(
+        "import os\n"
+        "class Probe:\n"
+        "    def new_schema_validator(self, schema, schema_type, path, kind, config, "
+        "settings):\n"
+        "        with open(os.environ['PROBE_OUT'], 'a') as fh:\n"
+        "            fh.write(path.name + '\\n')\n"
+        "        return None, None, None\n"
+        "plugin = Probe()\n")
+    info = root / "pfctl_probe_plugin-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: pfctl-probe-plugin\n"
+                                   "Version: 0.1\n")
+    (info / "entry_points.txt").write_text("[pydantic]\nprobe = pfctl_probe_plugin:plugin\n")
+    return root
+
+
+def test_no_pydantic_plugins_reads_what_importlib_metadata_finds(tmp_path, monkeypatch):
+    """no_pydantic_plugins against importlib.metadata: this environment declares none; a
+    directory with a plugin's distribution, a zip or an egg on sys.path, or another
+    metadata finder, each makes it answer False (pydantic then looks itself)."""
+    import importlib.metadata as md
+
+    assert entry.no_pydantic_plugins() is (not md.entry_points(group="pydantic"))
+    assert entry.no_pydantic_plugins()  # the test environment has none
+    plugins = _plugin_dir(tmp_path / "site")
+    monkeypatch.syspath_prepend(str(plugins))
+    assert [e.name for e in md.entry_points(group="pydantic")] == ["probe"]  # real
+    assert not entry.no_pydantic_plugins()
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p != str(plugins)])
+    assert entry.no_pydantic_plugins()
+    for odd in (tmp_path / "lib.zip", tmp_path / "x.egg"):
+        odd.write_bytes(b"PK\x05\x06" + bytes(18))  # an empty zip archive
+        monkeypatch.setattr(sys, "path", [str(odd), *sys.path])
+        assert not entry.no_pydantic_plugins()
+        monkeypatch.setattr(sys, "path", sys.path[1:])
+    assert entry.no_pydantic_plugins()
+
+    class Finder:
+        @staticmethod
+        def find_distributions(context=None):
+            return iter(())
+
+    monkeypatch.setattr(sys, "meta_path", [*sys.meta_path, Finder])
+    assert not entry.no_pydantic_plugins()
+
+
+def _design_bad_spec(tmp_path, env):
+    """``pfctl design`` of a spec that validation refuses (pydantic builds the model)."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(CIRCLE.read_text().replace("K1:", "K1: -1\n  K1_was:", 1))
+    code = ("import os, sys; sys.argv = ['pfctl', 'design', sys.argv[1], '--out', "
+            "sys.argv[2]]\nfrom pfctl.entry import main\ntry:\n    main()\n"
+            "except SystemExit as e:\n    print(e.code, os.environ.get("
+            "'PYDANTIC_DISABLE_PLUGINS'), 'importlib.metadata' in sys.modules)\n")
+    res = subprocess.run([sys.executable, "-c", code, str(bad), str(tmp_path / "o")],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=600,
+                         env=env)
+    assert "guidance.K1_was" in res.stderr or "guidance.K1" in res.stderr, res.stderr
+    return res.stdout.split()
+
+
+def test_console_script_keeps_installed_pydantic_plugins(tmp_path):
+    """Without a plugin the console script switches pydantic's plugins off (nothing for
+    pydantic to find); with one installed, pydantic loads and runs it as before, and a
+    PYDANTIC_DISABLE_PLUGINS the user set is left alone."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "PYDANTIC_DISABLE_PLUGINS"}
+    code, var, _ = _design_bad_spec(tmp_path, env)
+    assert (code, var) == ("2", "__all__")
+    seen = tmp_path / "seen.txt"
+    plugins = _plugin_dir(tmp_path / "site")
+    env_plugin = {**env, "PYTHONPATH": str(plugins), "PROBE_OUT": str(seen)}
+    code, var, _ = _design_bad_spec(tmp_path, env_plugin)
+    assert (code, var) == ("2", "None")
+    assert "Spec" in seen.read_text().split()  # the plugin saw the spec's validator
+    seen.unlink()
+    code, var, _ = _design_bad_spec(tmp_path, {**env_plugin,
+                                                "PYDANTIC_DISABLE_PLUGINS": "probe"})
+    assert (code, var) == ("2", "probe") and not seen.exists()
