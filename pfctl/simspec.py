@@ -2,8 +2,6 @@
 errors), the ILOS + PID baseline's gains, the integrator and the sampled-data controller
 (typed, strict, frozen; re-exported by :mod:`pfctl.spec`). No I/O."""
 
-from __future__ import annotations
-
 from typing import Annotated, Literal
 
 from pydantic import Field, model_validator

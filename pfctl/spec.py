@@ -7,8 +7,6 @@ This module does no I/O and imports no geometry: checks that need the built mode
 waypoint fillets, ``M(q)`` on the uncertainty box) are in :mod:`pfctl.build`.
 """
 
-from __future__ import annotations
-
 import math
 from typing import Annotated, Literal, Union
 
