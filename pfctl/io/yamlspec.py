@@ -15,7 +15,7 @@ import typing
 from pathlib import Path
 
 import yaml
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from .. import spec as spec_mod
 from ..build import check_model  # also imported from here by pfctl.sweep
@@ -247,8 +247,6 @@ def _did_you_mean(loc, model=Spec, tag_models=None) -> str | None:
     """The closest field name of the model that holds an unknown key, if any is close."""
     import difflib
 
-    from pydantic import BaseModel
-
     tag_models = PATH_TYPES if tag_models is None else tag_models
     for part in loc[:-1]:
         if isinstance(part, int):
@@ -371,8 +369,9 @@ def _kind(value) -> str:
     return f"a single value ({type(value).__name__} {_short(value)})"
 
 
-PATH_TYPES = {"straight": spec_mod.StraightPath, "circle": spec_mod.CirclePath,
-              "lawnmower": spec_mod.LawnmowerPath, "waypoints": spec_mod.WaypointPath}
+PATH_TYPES: dict[str, type[BaseModel]] = {
+    "straight": spec_mod.StraightPath, "circle": spec_mod.CirclePath,
+    "lawnmower": spec_mod.LawnmowerPath, "waypoints": spec_mod.WaypointPath}
 """Path type tag -> its model (the tags pydantic puts into error locations)."""
 UNION_TAGS = frozenset(PATH_TYPES)
 
@@ -440,7 +439,6 @@ def load_spec(path: str | Path) -> tuple[Spec, str]:
 def field_range(loc) -> str | None:
     """``[lo, hi]`` of the scalar field at a pydantic error location, if it has both."""
     import annotated_types as at
-    from pydantic import BaseModel
 
     model: type[BaseModel] | None = Spec
     ann = None
