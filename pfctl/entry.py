@@ -13,8 +13,11 @@ both on the same lines).
 
 from __future__ import annotations
 
+import importlib
+import importlib.machinery
 import os
 import sys
+import types
 from pathlib import Path
 
 GLOBAL_FLAGS = {"--debug": "debug", "--quiet": "quiet", "-q": "quiet",
@@ -119,6 +122,55 @@ def no_pydantic_plugins() -> bool:
     return True
 
 
+PLUGINS_OFF = ("__all__", "1", "true")
+"""The values of :data:`PYDANTIC_PLUGINS_VARIABLE` for which pydantic loads no plugin."""
+
+PYDANTIC_LOADER = "pydantic.plugin._loader"
+"""pydantic's plugin loader: it imports importlib.metadata (~12 ms CPU: email, zipfile,
+csv, ...) at its own import, even when plugins are off."""
+
+
+class _PluginsOff:
+    """Imports :data:`PYDANTIC_LOADER` as a stand-in while plugins are off (installed by
+    :func:`main` only then): its ``get_plugins()`` reads the variable as pydantic's does
+    and returns no plugins while it is off; once it is not (or for any other name of the
+    module), the real loader is imported and answers from then on. pydantic calls only
+    ``get_plugins`` (pydantic.plugin._schema_validator), at each model build. (A finder
+    and loader by protocol: importlib.abc would import importlib.resources.)"""
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname != PYDANTIC_LOADER:
+            return None
+        sys.meta_path.remove(self)  # once: the real module is found as usual after this
+        return importlib.machinery.ModuleSpec(fullname, self)
+
+    def create_module(self, spec):
+        return _LoaderStandIn(spec.name)
+
+    def exec_module(self, module):
+        pass
+
+
+class _LoaderStandIn(types.ModuleType):
+    """The stand-in module (:class:`_PluginsOff`)."""
+
+    def get_plugins(self):
+        if os.environ.get(PYDANTIC_PLUGINS_VARIABLE) in PLUGINS_OFF:
+            return ()
+        return self.real().get_plugins()
+
+    def real(self) -> types.ModuleType:
+        """pydantic's own loader, imported in place of this stand-in."""
+        if sys.modules.get(self.__name__) is self:
+            del sys.modules[self.__name__]
+        return importlib.import_module(self.__name__)
+
+    def __getattr__(self, name: str):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(self.real(), name)
+
+
 def _readable_or_absent(path: Path) -> bool:
     """What click's ``Path(exists=False, readable=True)`` accepts: a path that does not
     exist, or one this process may read."""
@@ -144,6 +196,8 @@ def main(argv: list[str] | None = None) -> None:
     pydantic's plugins are switched off (``PYDANTIC_DISABLE_PLUGINS``) when no installed
     distribution can declare one (:func:`no_pydantic_plugins`): pydantic would find none,
     after reading every distribution's entry points (~3 ms) at the first validation.
+    While they are off, pydantic's plugin loader is a stand-in (:class:`_PluginsOff`):
+    the real one imports importlib.metadata (~12 ms) to find none.
     """
     from .commands import BLAS_THREAD_VARIABLES
 
@@ -153,6 +207,9 @@ def main(argv: list[str] | None = None) -> None:
     if (line is None or line[0] != "simulate") and PYDANTIC_PLUGINS_VARIABLE not in os.environ \
             and no_pydantic_plugins():  # simulate reads a stored spec without pydantic
         os.environ[PYDANTIC_PLUGINS_VARIABLE] = "__all__"
+    if os.environ.get(PYDANTIC_PLUGINS_VARIABLE) in PLUGINS_OFF \
+            and PYDANTIC_LOADER not in sys.modules:
+        sys.meta_path.insert(0, _PluginsOff())
     if line is None:
         from .cli import app
 

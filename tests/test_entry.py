@@ -272,15 +272,51 @@ def test_console_script_keeps_installed_pydantic_plugins(tmp_path):
     import os
 
     env = {k: v for k, v in os.environ.items() if k != "PYDANTIC_DISABLE_PLUGINS"}
-    code, var, _ = _design_bad_spec(tmp_path, env)
-    assert (code, var) == ("2", "__all__")
+    # plugins off: nor is importlib.metadata imported (pydantic's loader is a stand-in)
+    assert _design_bad_spec(tmp_path, env) == ["2", "__all__", "False"]
     seen = tmp_path / "seen.txt"
     plugins = _plugin_dir(tmp_path / "site")
     env_plugin = {**env, "PYTHONPATH": str(plugins), "PROBE_OUT": str(seen)}
-    code, var, _ = _design_bad_spec(tmp_path, env_plugin)
-    assert (code, var) == ("2", "None")
+    assert _design_bad_spec(tmp_path, env_plugin) == ["2", "None", "True"]
     assert "Spec" in seen.read_text().split()  # the plugin saw the spec's validator
     seen.unlink()
     code, var, _ = _design_bad_spec(tmp_path, {**env_plugin,
                                                 "PYDANTIC_DISABLE_PLUGINS": "probe"})
     assert (code, var) == ("2", "probe") and not seen.exists()
+    assert _design_bad_spec(tmp_path, {**env_plugin, "PYDANTIC_DISABLE_PLUGINS": "1"}) \
+        == ["2", "1", "False"] and not seen.exists()
+
+
+def test_plugin_loader_stand_in_hands_over_to_pydantic(tmp_path):
+    """The stand-in answers "no plugins" only while the variable says so: switched back
+    on, pydantic's own loader is imported in its place and loads the installed plugin
+    for the next model; other names of the module are the real module's."""
+    import os
+
+    seen = tmp_path / "seen.txt"
+    code = (
+        "import os, sys\n"
+        "os.environ['PYDANTIC_DISABLE_PLUGINS'] = '__all__'\n"
+        "from pfctl import entry\n"
+        "sys.meta_path.insert(0, entry._PluginsOff())\n"
+        "from pydantic import BaseModel\n"
+        "class First(BaseModel):\n    x: int\n"
+        "First(x=1)\n"
+        "stand = sys.modules[entry.PYDANTIC_LOADER]\n"
+        "import pydantic.plugin\n"
+        "assert pydantic.plugin._loader is stand and type(stand) is entry._LoaderStandIn\n"
+        "assert 'importlib.metadata' not in sys.modules\n"
+        "os.environ['PYDANTIC_DISABLE_PLUGINS'] = ''\n"
+        "class Second(BaseModel):\n    y: int\n"
+        "Second(y=1)\n"
+        "real = sys.modules[entry.PYDANTIC_LOADER]\n"
+        "assert real is not stand and pydantic.plugin._loader is real\n"
+        "assert stand.PYDANTIC_ENTRY_POINT_GROUP == 'pydantic'\n"
+        "assert stand.get_plugins() is not () and real._plugins\n"
+        "print('ok')\n")
+    env = {**os.environ, "PYTHONPATH": str(_plugin_dir(tmp_path / "site")),
+           "PROBE_OUT": str(seen)}
+    res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=600, env=env)
+    assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr
+    assert seen.read_text().split() == ["Second"]
