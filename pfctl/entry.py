@@ -185,8 +185,8 @@ def _completing() -> bool:
     return any(k.startswith("_") and k.endswith("_COMPLETE") for k in os.environ)
 
 
-def main(argv: list[str] | None = None) -> None:
-    """Console-script entry point: exits with the command's code.
+def prepare(command: str | None) -> None:
+    """Set up this process for ``command`` (None: a line left to typer).
 
     BLAS runs single-threaded unless the environment says otherwise: pfctl's matrices are
     3x3 to a few dozen rows, where threads only contend, and starting OpenBLAS's thread
@@ -197,19 +197,28 @@ def main(argv: list[str] | None = None) -> None:
     distribution can declare one (:func:`no_pydantic_plugins`): pydantic would find none,
     after reading every distribution's entry points (~3 ms) at the first validation.
     While they are off, pydantic's plugin loader is a stand-in (:class:`_PluginsOff`):
-    the real one imports importlib.metadata (~12 ms) to find none.
+    the real one imports importlib.metadata (~12 ms) to find none. (Not for ``simulate``,
+    which reads a stored spec without pydantic.)
     """
     from .commands import BLAS_THREAD_VARIABLES
 
     for var in BLAS_THREAD_VARIABLES:
         os.environ.setdefault(var, "1")
-    line = None if _completing() else parse(sys.argv[1:] if argv is None else argv)
-    if (line is None or line[0] != "simulate") and PYDANTIC_PLUGINS_VARIABLE not in os.environ \
-            and no_pydantic_plugins():  # simulate reads a stored spec without pydantic
+    if command == "simulate":
+        return
+    if PYDANTIC_PLUGINS_VARIABLE not in os.environ and no_pydantic_plugins():
         os.environ[PYDANTIC_PLUGINS_VARIABLE] = "__all__"
     if os.environ.get(PYDANTIC_PLUGINS_VARIABLE) in PLUGINS_OFF \
-            and PYDANTIC_LOADER not in sys.modules:
+            and PYDANTIC_LOADER not in sys.modules \
+            and not any(isinstance(f, _PluginsOff) for f in sys.meta_path):
         sys.meta_path.insert(0, _PluginsOff())
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point: exits with the command's code (the process set up by
+    :func:`prepare` first)."""
+    line = None if _completing() else parse(sys.argv[1:] if argv is None else argv)
+    prepare(None if line is None else line[0])
     if line is None:
         from .cli import app
 
