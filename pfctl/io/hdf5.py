@@ -29,12 +29,15 @@ import os
 import time
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .. import __version__
 from ..errors import DiskFullError, InputError, PfctlError
-from ..trajectory import CURRENT_SIGNALS, SAMPLE_SIGNALS, SIGNALS, Trajectory
+
+if TYPE_CHECKING:  # pfctl.trajectory is imported where a sim.h5 is read (not by design)
+    from ..trajectory import Trajectory
 
 DESIGN_FORMAT = "pfctl-design/1"
 SIM_FORMAT = "pfctl-sim/1"
@@ -42,13 +45,24 @@ DESIGN_DATASETS = ("M", "B_u", "B", "vertices", "D", "A", "W", "K", "P", "Kz", "
 DESIGN_CERTIFICATE = {"descriptor_X3": (2, 3, 3), "descriptor_X4": (2, 3, 3),
                       "descriptor_Lambda": (9, 3)}
 """Optional datasets of a descriptor-form design and their shapes."""
-SIM_DATASETS = tuple(k for k in SIGNALS
-                     if k not in ("xc", "thrust_cmd", "phi", "z", "saturated",
-                                  *CURRENT_SIGNALS))
-"""The datasets a ``sim.h5`` must hold: :data:`pfctl.trajectory.SIGNALS` but the five an
-older pfctl did not write and the current law's optional ones
-(:data:`pfctl.trajectory.CURRENT_SIGNALS`: ``q_hat``, ``Vc_hat``, ``Vc_used``, ``Vc``,
-``V_T``, ``V_T_dot``, written for ``feedforward_current`` runs only)."""
+def sim_datasets() -> tuple[str, ...]:
+    """The datasets a ``sim.h5`` must hold: :data:`pfctl.trajectory.SIGNALS` but the five
+    an older pfctl did not write and the current law's optional ones
+    (:data:`pfctl.trajectory.CURRENT_SIGNALS`: ``q_hat``, ``Vc_hat``, ``Vc_used``, ``Vc``,
+    ``V_T``, ``V_T_dot``, written for ``feedforward_current`` runs only). Also the module
+    attribute ``SIM_DATASETS``, made on first use (``pfctl design`` reads no sim.h5 and
+    does not import pfctl.trajectory, ~2.5 ms)."""
+    from ..trajectory import CURRENT_SIGNALS, SIGNALS
+
+    return tuple(k for k in SIGNALS
+                 if k not in ("xc", "thrust_cmd", "phi", "z", "saturated", *CURRENT_SIGNALS))
+
+
+def __getattr__(name: str):
+    if name == "SIM_DATASETS":
+        value = globals()[name] = sim_datasets()
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def sha256_text(text: str) -> str:
@@ -533,7 +547,9 @@ def read_sim(path) -> Trajectory:
     """The :class:`pfctl.trajectory.Trajectory` of a ``sim.h5``; every dataset has one row
     per sample of ``t`` (``traj.data``, ``traj.attrs`` give the datasets and attributes as
     read)."""
-    data, attrs = read_group(path, "sim", SIM_FORMAT, SIM_DATASETS, "simulation (sim.h5)")
+    from ..trajectory import SAMPLE_SIGNALS, Trajectory
+
+    data, attrs = read_group(path, "sim", SIM_FORMAT, sim_datasets(), "simulation (sim.h5)")
     t = data["t"]
     if t.ndim != 1 or t.size < 1:
         raise InputError(f"{path}: /sim/t has shape {t.shape}; expected (samples,)")
