@@ -90,6 +90,21 @@ def test_malformed_yaml(text, fragment):
     assert msg.startswith("s.yaml: ") and fragment in msg, msg
 
 
+@pytest.mark.parametrize("text, fragment", [
+    ("a: !!float x\n", "line 1: 'x' is not a YAML float"),
+    ("a: 1\nb: !!bool maybe\n", "line 2: 'maybe' is not a YAML boolean"),
+    ("a: !!timestamp soon\n", "line 1: 'soon' is not a date or time"),
+    ("a: 2001-02-30\n", "line 1: '2001-02-30' is not a date or time (day is out of range"),
+])
+def test_tagged_scalars_that_python_refuses_are_one_line(text, fragment):
+    """PyYAML's constructors raise ValueError / KeyError on these (an internal error, exit
+    3, before): bad input, one line."""
+    with pytest.raises(SpecError) as info:
+        parse_yaml(text, "s.yaml")
+    assert one_line(info.value).startswith(f"s.yaml: {fragment}"), str(info.value)
+    assert parse_yaml("a: !!float 1\nb: !!bool yes\nc: 2001-02-28\n")["a"] == 1.0
+
+
 def test_alias_bomb_is_refused_quickly():
     lines = ["a: &a [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]"]
     for i in range(8):

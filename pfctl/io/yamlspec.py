@@ -85,8 +85,28 @@ def _construct_float(loader, node):
     return yaml.SafeLoader.construct_yaml_float(loader, node)
 
 
+def _refusing(constructor, what: str, detail: bool = False):
+    """``constructor`` with one refusal line where PyYAML's own raises a Python error
+    (``!!float x``: ValueError, ``!!bool x``: KeyError, ``2001-02-30``: ValueError), which
+    would otherwise be an internal error (exit 3) instead of bad input."""
+    def construct(loader, node):
+        try:
+            return constructor(loader, node)
+        except (ValueError, KeyError, AttributeError, TypeError, OverflowError) as exc:
+            why = f" ({exc})" if detail and str(exc) else ""
+            raise SpecError("", f"line {node.start_mark.line + 1}: "
+                                f"{str(node.value)[:40]!r} is not {what}{why}") from None
+    return construct
+
+
 _StrictLoader.add_constructor("tag:yaml.org,2002:int", _construct_int)
-_StrictLoader.add_constructor("tag:yaml.org,2002:float", _construct_float)
+_StrictLoader.add_constructor("tag:yaml.org,2002:float",
+                              _refusing(_construct_float, "a YAML float"))
+_StrictLoader.add_constructor("tag:yaml.org,2002:bool", _refusing(
+    yaml.SafeLoader.yaml_constructors["tag:yaml.org,2002:bool"], "a YAML boolean"))
+_StrictLoader.add_constructor("tag:yaml.org,2002:timestamp", _refusing(
+    yaml.SafeLoader.yaml_constructors["tag:yaml.org,2002:timestamp"], "a date or time",
+    detail=True))
 
 _MAX_VALUES = 200_000
 """Most values a spec may hold, aliases expanded (refuses "billion laughs" files; a spec
