@@ -7,7 +7,7 @@ from typing import Annotated, Literal
 from pydantic import Field, model_validator
 
 from .ranges import ATOL_MIN, CUSTOM_SPEED_LIMIT, DOMAIN, RTOL_MIN
-from .spectypes import Angle, Coord, Scale, Speed, _Frozen
+from .spectypes import Angle, Coord, Scale, Speed, _Frozen, defaults
 
 
 class InitialState(_Frozen):
@@ -48,7 +48,7 @@ class PlantSpec(_Frozen):
     """Values of the ``vessel.uncertainty`` scalars in the truth plant, one per scalar in
     order (``M(q)``, ``D0(q)``, before the scale factors); default: their nominal values,
     which the controller assumes. Truth model only."""
-    current: Current = Field(default_factory=Current)
+    current: Current = Field(default_factory=defaults(Current))
 
     @model_validator(mode="after")
     def _pos(self):
@@ -105,7 +105,7 @@ class SimulationSpec(_Frozen):
     controller: Literal["kaminer", "ilos_pid"] = "kaminer"
     """``kaminer``: the paper's path-following controller (law below); ``ilos_pid``: the
     baseline of :class:`BaselineSpec`."""
-    baseline: BaselineSpec = Field(default_factory=BaselineSpec)
+    baseline: BaselineSpec = Field(default_factory=defaults(BaselineSpec))
     law: Literal["feedforward", "paper", "feedforward_current"] = "feedforward"
     """``feedforward``: the corrected law (docs/theory.md sec. 4); ``paper``: as printed;
     ``feedforward_current``: the current-compensating law with a current observer
@@ -114,8 +114,8 @@ class SimulationSpec(_Frozen):
     """[s]; with ``output_rate`` at most 200001 samples (``t_final * output_rate + 1``)."""
     output_rate: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 2.0
     """Samples per second in sim.h5 [Hz]."""
-    initial: InitialState = Field(default_factory=InitialState)
-    plant: PlantSpec = Field(default_factory=PlantSpec)
+    initial: InitialState = Field(default_factory=defaults(InitialState))
+    plant: PlantSpec = Field(default_factory=defaults(PlantSpec))
     allocation: bool = True
     """Allocate tau to the thrusters within their limits (else apply tau_cmd)."""
     method: Literal["auto", "DOPRI5", "RK45", "DOP853", "LSODA", "Radau", "BDF"] = "auto"

@@ -68,6 +68,7 @@ from .spectypes import (  # noqa: F401 - the types are part of this module's int
     Vec2,
     Vec3,
     _Frozen,
+    defaults,
 )
 
 
@@ -422,11 +423,11 @@ class DesignSpec(_Frozen):
     bisection_tol: Annotated[float, Field(ge=1e-6, le=1, allow_inf_nan=False)] = 1e-4
     """Absolute tolerance of the bisection on alpha [1/s]; at least 1e-6 (the LMI margins
     resolve alpha no finer; it bounds the bisection to log2(upper/tol) <= 27 solves)."""
-    input_bound: InputBound = Field(default_factory=InputBound)
+    input_bound: InputBound = Field(default_factory=defaults(InputBound))
     mu: Annotated[float, Field(ge=1e-4, le=1e8, allow_inf_nan=False)] = 1.0
     """Weight of the velocity error in V1 = V + mu z^T P z [m^2] (P is normalized so that
     z^T P z <= 1 on the velocity-error box); 1 is the paper."""
-    kz: KzSpec = Field(default_factory=KzSpec)
+    kz: KzSpec = Field(default_factory=defaults(KzSpec))
     R_y: Length = 1000.0
     """Cross-track region of C.1 [m]: W <= -b1 |x|^2 holds for |y1| <= R_y."""
     R_s: Length = 100.0
@@ -443,9 +444,9 @@ class DesignSpec(_Frozen):
     current_rate_max: Annotated[float, Field(ge=0, le=0.1, allow_inf_nan=False)] = 0.0
     """Bound on the current's rate ``|V_c'|`` [m/s^2] for which verify reports the ultimate
     bound of the ``feedforward_current`` law (sec. 9.6); 0: constant currents only."""
-    observer: ObserverSpec = Field(default_factory=ObserverSpec)
+    observer: ObserverSpec = Field(default_factory=defaults(ObserverSpec))
     """The current observer of the ``feedforward_current`` law."""
-    bias_observer: BiasObserverSpec = Field(default_factory=BiasObserverSpec)
+    bias_observer: BiasObserverSpec = Field(default_factory=defaults(BiasObserverSpec))
     """The force-bias observer (integral action of the velocity loop) of the
     ``feedforward_current`` law (docs/theory.md sec. 9.11)."""
 
@@ -481,12 +482,12 @@ class VerifySpec(_Frozen):
 class Spec(_Frozen):
     """A whole study."""
 
-    vessel: VesselSpec = Field(default_factory=VesselSpec)
+    vessel: VesselSpec = Field(default_factory=defaults(VesselSpec))
     path: PathSpec
     guidance: GuidanceSpec
     design: DesignSpec
-    simulation: SimulationSpec = Field(default_factory=SimulationSpec)
-    verify: VerifySpec = Field(default_factory=VerifySpec)
+    simulation: SimulationSpec = Field(default_factory=defaults(SimulationSpec))
+    verify: VerifySpec = Field(default_factory=defaults(VerifySpec))
 
     @model_validator(mode="after")
     def _consistent(self):

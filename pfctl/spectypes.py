@@ -46,4 +46,17 @@ class StrictModel(BaseModel):
 _Frozen = StrictModel
 
 
+def defaults(model: type[StrictModel]):
+    """The ``default_factory`` of a sub-spec field: ``model`` with every field at its
+    default, made by ``model_construct`` (not validated: the defaults are valid, each
+    model's default equals ``model()``, tests/test_spec.py). ``model()`` would build the
+    model's own validator at the first spec read (0.2-0.7 ms each, issue 16), for values
+    the spec's validator never checks (pydantic does not validate defaults)."""
+    def factory():
+        return model.model_construct()
+
+    factory.__qualname__ = f"defaults({model.__name__})"
+    return factory
+
+
 Arm = Annotated[float, Field(ge=-1e3, le=1e3, allow_inf_nan=False)]

@@ -454,3 +454,60 @@ def test_property_mutations_give_spec_or_one_line_spec_error(data):
     assert d.parameter.min <= g.u_d <= d.parameter.max
     for v in (g.K1, g.K2, g.theta_a, g.eps, g.gamma, d.mu, spec.simulation.t_final):
         assert math.isfinite(v) and v > 0
+
+
+def _default_factories():
+    """Every ``(model, field)`` of the spec modules whose default is a sub-spec."""
+    from pydantic import BaseModel
+
+    from pfctl import simspec, spec
+
+    out = []
+    for m in (spec, simspec):
+        for cls in vars(m).values():
+            if isinstance(cls, type) and issubclass(cls, BaseModel) \
+                    and cls.__module__ == m.__name__:
+                out += [(cls, k) for k, f in cls.model_fields.items()
+                        if f.default_factory is not None]
+    return out
+
+
+@pytest.mark.parametrize("model, field", _default_factories(),
+                         ids=lambda v: v if isinstance(v, str) else v.__name__)
+def test_default_sub_specs_are_the_validated_defaults(model, field):
+    """A sub-spec's default (``spectypes.defaults``: made without validating it) is the
+    model validated from nothing: equal, with the same dump, repr and set fields, and
+    every model validator passes on it (a default that would fail is caught here)."""
+    f = model.model_fields[field]
+    made = f.default_factory()
+    sub = type(made)
+    validated = sub()
+    assert made == validated and repr(made) == repr(validated)
+    assert made.model_dump() == validated.model_dump()
+    assert made.model_fields_set == validated.model_fields_set == set()
+    assert sub.model_validate(made.model_dump()) == made
+
+
+def test_omitted_sections_read_as_their_defaults():
+    """A spec without its optional sections equals one that spells out their defaults."""
+    from pfctl.simspec import SimulationSpec
+    from pfctl.spec import DesignSpec, VerifySpec, VesselSpec
+
+    data = _circle()
+    for key in ("vessel", "simulation", "verify"):
+        data.pop(key, None)
+    for key in ("input_bound", "kz", "observer", "bias_observer"):
+        data["design"].pop(key, None)
+    bare = spec_from_mapping(data)
+    full = dict(data, vessel=VesselSpec().model_dump(), simulation=SimulationSpec().model_dump(),
+                verify=VerifySpec().model_dump(),
+                design={**DesignSpec.model_validate(
+                    _tuples(data["design"])).model_dump(), "envelope": None})
+    assert bare == spec_from_mapping(full)
+    assert bare.model_fields_set == {"path", "guidance", "design"}
+
+
+def _tuples(obj):
+    from pfctl.io.yamlspec import tuplify
+
+    return tuplify(obj)
