@@ -132,7 +132,7 @@ csv, ...) at its own import, even when plugins are off."""
 
 class _PluginsOff:
     """Imports :data:`PYDANTIC_LOADER` as a stand-in while plugins are off (installed by
-    :func:`main` only then): its ``get_plugins()`` reads the variable as pydantic's does
+    :func:`prepare` only then): its ``get_plugins()`` reads the variable as pydantic's does
     and returns no plugins while it is off; once it is not (or for any other name of the
     module), the real loader is imported and answers from then on. pydantic calls only
     ``get_plugins`` (pydantic.plugin._schema_validator), at each model build. (A finder
@@ -141,7 +141,8 @@ class _PluginsOff:
     def find_spec(self, fullname, path=None, target=None):
         if fullname != PYDANTIC_LOADER:
             return None
-        sys.meta_path.remove(self)  # once: the real module is found as usual after this
+        if self in sys.meta_path:  # once: the real module is found as usual after this
+            sys.meta_path.remove(self)
         return importlib.machinery.ModuleSpec(fullname, self)
 
     def create_module(self, spec):
