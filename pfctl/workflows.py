@@ -57,7 +57,7 @@ def run_design(config, out=None) -> dict:
 
         d = replace(d, attrs={**d.attrs, "envelope_tuning": tuning})
     target = out_dir / "design.h5"
-    hdf5.write_design(target, d, text)
+    hdf5.write_design(target, d, text, spec)  # spec: validated from text (no second parse)
     out = design_summary(d, target)
     if tuning is not None:
         out["envelope_tuning"] = tuning
