@@ -82,6 +82,19 @@ def _status(raw) -> tuple[SolveStatus, str]:
         return SolveStatus.UNKNOWN, str(raw)
 
 
+NEAR_ROOT_ITERATIONS = 50
+"""Iteration cap of C.2's final feasibility solve near the largest decay rate."""
+
+NEAR_ROOT_OPTIONS = {"cvxopt_kktsolver": "ldl", "max_iterations": NEAR_ROOT_ITERATIONS}
+"""First-try options of C.2's final feasibility solve near the largest decay rate
+(:func:`pfctl.design.synthesis._max_decay`, docs/theory.md sec. 5.4). There CVXOPT's
+Cholesky factorization of the KKT system turns singular after ~20 iterations (status
+unknown) on every shipped config and the solve starts again with LDL: starting with LDL
+gives the same solve (bitwise) without the lost one. The LDL solve converges in 19-25
+iterations or stalls at its final point until the cap (seen on uncertain_inertia: 200
+iterations, ~1 s, status unknown, the same point to 1e-13 after 40); :data:`NEAR_ROOT_ITERATIONS`
+ends such a stall sooner. The answer is rechecked in SI like any other."""
+
 RETRY_OPTIONS = {"cvxopt_kktsolver": "ldl", "cvxopt_kktreg": 1e-9}
 """Options of the one retry after CVXOPT raised: a regularized LDL factorization of the
 KKT system instead of CVXOPT's default Cholesky (its crashes are singular KKT systems:
@@ -129,7 +142,8 @@ def box_corners(half_widths) -> np.ndarray:
     return np.array(signs) * h
 
 
-def solve_c2(A_s, B_s, p_index, alpha, box_s, bound=None, margin=1e-6) -> LmiResult:
+def solve_c2(A_s, B_s, p_index, alpha, box_s, bound=None, margin=1e-6,
+             first: dict | None = None) -> LmiResult:
     """C.2 in scaled units (Boyd et al. 1994, sec. 5.1, 7.2.1, 7.2.3).
 
     Parameters
@@ -162,7 +176,7 @@ def solve_c2(A_s, B_s, p_index, alpha, box_s, bound=None, margin=1e-6) -> LmiRes
     prob = picos.Problem()
     Y, W = _c2_vertices(prob, A_s, B_s, p_index, alpha, margin)
     t = _box_and_bound(prob, Y, W, box_s, bound)
-    status, msg, secs = _solve(prob)
+    status, msg, secs = _solve(prob, first)
     return _c2_result(status, msg, secs, Y, W, t, bound)
 
 
@@ -210,6 +224,23 @@ class MarginResult:
     s: float | None
     seconds: float
     message: str = ""
+    slope: float | None = None
+    """``ds/dalpha`` at ``alpha`` [s]: :func:`margin_slope` of the vertex LMIs' duals (the
+    envelope theorem); None when the solve gave no multipliers."""
+
+
+def margin_slope(duals, dH) -> float | None:
+    """``ds/dalpha = -sum_j <Z_j, dH_j/dalpha>`` [s] of ``s(alpha) = max s`` subject to
+    ``H_j(alpha) <= -s I`` (docs/theory.md sec. 5.4): ``Z_j >= 0`` the optimal multipliers
+    of the vertex LMIs (``sum_j trace Z_j = 1``, stationarity in ``s``), ``dH_j`` the
+    derivative of the vertex matrix in ``alpha`` at the solution (``2 Y`` in standard form).
+    Exact where the solution is unique; the search uses it only to place trials, never as a
+    certificate. None when a multiplier is missing or not finite."""
+    if any(Z is None for Z in duals):
+        return None
+    v = -sum(float(np.sum(np.asarray(Z, float) * np.asarray(D, float)))
+             for Z, D in zip(duals, dH))
+    return v if np.isfinite(v) else None
 
 
 def c2_margin(A_s, B_s, p_index, alpha, box_s, bound, E_s=None, D_s=None) -> MarginResult:
@@ -228,16 +259,24 @@ def c2_margin(A_s, B_s, p_index, alpha, box_s, bound, E_s=None, D_s=None) -> Mar
         Y, W = _c2_vertices(prob, A_s, B_s, p_index, alpha, s)
     else:
         Y, W, _, _ = _c2_descriptor_vertices(prob, E_s, D_s, p_index, alpha, s)
+    vertex = list(prob.constraints.values())  # the vertex LMIs, in corner order
     _box_and_bound(prob, Y, W, box_s, bound)
     prob.set_objective("max", s)
     status, msg, secs = _solve(prob)
     if s.value is None or status != SolveStatus.FEASIBLE:
         return MarginResult(status, None, secs, msg)
-    return MarginResult(status, float(s.value), secs, msg)
+    Yv = np.array(Y.value, float)
+    if E_s is None:
+        dH = [2.0 * Yv] * len(vertex)
+    else:  # d/dalpha of He([[X3, X4], [(-D + alpha E) Y + W - E X3, -E X4]])
+        Z3 = np.zeros((3, 3))
+        dH = [np.block([[Z3, (Ej @ Yv).T], [Ej @ Yv, Z3]]) for Ej in np.asarray(E_s, float)]
+    duals = [None if c.dual is None else np.array(c.dual, float) for c in vertex]
+    return MarginResult(status, float(s.value), secs, msg, slope=margin_slope(duals, dH))
 
 
 def solve_c2_descriptor(E_s, D_s, p_index, alpha, box_s, bound=None,
-                        margin=1e-6) -> LmiResult:
+                        margin=1e-6, first: dict | None = None) -> LmiResult:
     """C.2 in descriptor form (uncertain inertia), scaled units with input matrix I.
 
     ``E_j z' = (-D_j + K) z`` at every corner ``j``; with ``X1 = Y`` common and slack
@@ -253,7 +292,7 @@ def solve_c2_descriptor(E_s, D_s, p_index, alpha, box_s, bound=None,
     prob = picos.Problem()
     Y, W, X3, X4 = _c2_descriptor_vertices(prob, E_s, D_s, p_index, alpha, margin)
     t = _box_and_bound(prob, Y, W, box_s, bound)
-    status, msg, secs = _solve(prob)
+    status, msg, secs = _solve(prob, first)
     res = _c2_result(status, msg, secs, Y, W, t, bound)
     if res.Y is None:
         return res

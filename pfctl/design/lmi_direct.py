@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .lmi import KzResult, LmiResult, MarginResult, SolveStatus
+from .lmi import KzResult, LmiResult, MarginResult, SolveStatus, margin_slope
 from .sdp import Affine, Program, block
 
 SOLVER = "cvxopt"
@@ -92,11 +92,14 @@ def c2_margin(A_s, B_s, p_index, alpha, box_s, bound,
     s = prob.real(1)
     W = [W0, prob.real(3, 3)]
     _c2_vertices(prob, Y, W, A_s, B_s, p_index, alpha, s)
+    n = len(prob.lmis)  # the vertex LMIs come first
     _box_and_bound(prob, Y, W, box_s, bound)
-    status, msg, x, secs = prob.solve(prob.objective(-1.0 * s), first)
+    status, msg, x, Z, secs = prob.solve_duals(prob.objective(-1.0 * s), first)
     if x is None or status != SolveStatus.FEASIBLE:
         return MarginResult(status, None, secs, msg)
-    return MarginResult(status, float(s.value(x)[0, 0]), secs, msg)
+    dH = [2.0 * Y.value(x)] * n  # d/dalpha of the vertex matrix A Y + ... + 2 alpha Y
+    slope = None if Z is None else margin_slope(Z[:n], dH)
+    return MarginResult(status, float(s.value(x)[0, 0]), secs, msg, slope=slope)
 
 
 def solve_c3(PF: np.ndarray, b1: float, b2: float, b3: float, mu: float,

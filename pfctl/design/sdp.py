@@ -181,6 +181,27 @@ class Program:
         G, h, dims = self.cone()
         return solve_cone(c, G, h, dims, first)
 
+    def solve_duals(self, c, first: dict | None = None):
+        """:meth:`solve` and the multipliers: ``(status, message, x or None, Z, seconds)``
+        with ``Z`` one symmetric matrix per LMI, in order (None without a solution)."""
+        G, h, dims = self.cone()
+        status, msg, res, secs = _solve_cone(c, G, h, dims, first)
+        x = None if res is None or res["x"] is None else np.array(res["x"], float).ravel()
+        if x is None or res["z"] is None:
+            return status, msg, x, None, secs
+        return status, msg, x, _blocks(np.array(res["z"], float).ravel(), dims["s"]), secs
+
+
+def _blocks(z, sizes) -> list[np.ndarray]:
+    """CVXOPT's ``'s'`` part of a cone vector as symmetric matrices (each block stored
+    column-major, ``n * n`` entries; the lower triangle is the one CVXOPT keeps)."""
+    out, k = [], 0
+    for n in sizes:
+        Z = z[k:k + n * n].reshape(n, n, order="F")
+        out.append(np.tril(Z) + np.tril(Z, -1).T)
+        k += n * n
+    return out
+
 
 def sparse(G):
     """``G`` as a CVXOPT sparse matrix of its nonzeros (as picos passes it: a dense ``G``
@@ -192,11 +213,13 @@ def sparse(G):
 
 
 def _conelp(c, G, h, dims, opts: dict):
-    """One attempt with picos's option names (``cvxopt_kktsolver``, ``cvxopt_kktreg``):
+    """One attempt with picos's option names (``cvxopt_kktsolver``, ``cvxopt_kktreg``,
+    ``max_iterations``):
     CHOL then LDL (on ``ValueError`` or status ``unknown``) unless a KKT solver is given."""
     from cvxopt import matrix, solvers
 
-    options = dict(TOLERANCES, show_progress=False, maxiters=lmi.MAX_ITERATIONS)
+    options = dict(TOLERANCES, show_progress=False,
+                   maxiters=int(opts.get("max_iterations") or lmi.MAX_ITERATIONS))
     if opts.get("cvxopt_kktreg") is not None:
         options["kktreg"] = opts["cvxopt_kktreg"]
     args = (matrix(np.asarray(c, float)), sparse(G), matrix(np.asarray(h, float)), dims)
@@ -220,6 +243,14 @@ _STATUS = {"optimal": lmi.SolveStatus.FEASIBLE,
 def solve_cone(c, G, h, dims, first: dict | None = None):
     """Solve ``min c^T x``, ``h - G x`` in the cone ``dims``: ``(status, message, x or
     None, seconds)``. ``first``: options of the first try (the tests make it crash)."""
+    status, msg, res, secs = _solve_cone(c, G, h, dims, first)
+    x = None if res is None or res["x"] is None else np.array(res["x"], float).ravel()
+    return status, msg, x, secs
+
+
+def _solve_cone(c, G, h, dims, first: dict | None = None):
+    """:func:`solve_cone` with CVXOPT's whole answer: ``(status, message, result dict or
+    None, seconds)``."""
     t0 = time.perf_counter()
     errors = []
     for opts in (first or {}, {**(first or {}), **lmi.RETRY_OPTIONS}):
@@ -230,7 +261,6 @@ def solve_cone(c, G, h, dims, first: dict | None = None):
             continue
         status = _STATUS.get(res["status"], lmi.SolveStatus.UNKNOWN)
         msg = f"retried with LDL after {errors[0]}" if errors else ""
-        x = None if res["x"] is None else np.array(res["x"], float).ravel()
-        return status, msg, x, time.perf_counter() - t0
+        return status, msg, res, time.perf_counter() - t0
     return (lmi.SolveStatus.FAILURE, f"{errors[0]}; retry with LDL: {errors[1]}", None,
             time.perf_counter() - t0)

@@ -219,21 +219,27 @@ def _max_decay(attempt, margin_at, poly, box_s, f, upper, tol, margin,
                objective) -> tuple[float, C2Attempt]:
     """The largest certified decay rate in ``[0, upper]`` to within ``tol`` [1/s].
 
-    Root finding (Illinois regula falsi) on the LMI margin ``s(alpha) - margin``
+    Safeguarded Newton iteration on the LMI margin ``s(alpha) - margin``
     (:func:`pfctl.design.lmi.c2_margin`: the largest strictness of C.2's vertex LMIs with
-    the box and the input bound held, smooth and decreasing in alpha), instead of plain
-    bisection on feasibility: each margin solve says how far from the boundary a rate is,
-    not only on which side. Trials are kept a quarter tolerance inside the bracket so
-    that an accurate estimate closes it; the search stops at half a tolerance. The result
-    is then solved as before (C.2 feasibility a quarter tolerance below, min trace Y)
-    and rechecked in SI (:func:`certify_c2`); every certified
-    attempt is raised to the rate its certificate has in SI
-    (:func:`_raise_to_certified`). The feasibility solve at decay 0 (the certificate of
-    last resort, and the error when C.2 fails there) is made only when it is needed: the
-    margin at 0 below ``margin``, a failed margin solve, or no certified final attempt
-    (one solve fewer on the shipped designs). When a margin solve fails or the final
-    attempt is not certified, plain bisection (:func:`_bisect`) takes over in the bracket
-    known so far. Returns ``(alpha, attempt)``.
+    the box and the input bound held, smooth and decreasing in alpha); ``margin_at``
+    returns ``(s, ds/dalpha)`` (the slope from the solve's multipliers,
+    :func:`pfctl.design.lmi.margin_slope`) or None when the solve failed. Each margin
+    solve keeps the bracket ``[a, b]`` (``s(a) >= margin > s(b)``); the Newton step from
+    the latest point is taken when it falls inside the bracket, else the bracket is
+    bisected (or, before any rate is known to fail, ``upper`` is tried). The search stops
+    when a rate ``b`` with ``s(b) < margin`` lies within a quarter tolerance of its own
+    Newton root estimate ``r`` (a trial just above the estimate is made when the iterates
+    came from below), or when the bracket is half a tolerance wide (``r = a``). The result
+    is then solved as before (C.2 feasibility a quarter tolerance below ``r``, min trace
+    Y, rechecked in SI by :func:`certify_c2`; the trial at ``a`` if that fails), and the
+    certified attempt is raised to the rate its certificate has in SI
+    (:func:`_raise_to_certified`): the result is certified and ``b``, at most half a
+    tolerance above it, is not. The slope only places trials; it certifies nothing. The
+    feasibility solve at decay 0 (the certificate of last resort, and the error when C.2
+    fails there) is made only when it is needed: the margin at 0 below ``margin``, a
+    failed margin solve, or no certified final attempt. When a margin solve fails or the
+    final attempt is not certified, plain bisection (:func:`_bisect`) takes over in the
+    bracket known so far. Returns ``(alpha, attempt)``.
     """
     def at_zero() -> tuple[float, C2Attempt]:  # the certificate at decay 0, or the error
         first = attempt(0.0, f)
@@ -241,43 +247,45 @@ def _max_decay(attempt, margin_at, poly, box_s, f, upper, tol, margin,
             raise c2_infeasible(first, objective, 0.0, f)
         return _raise_to_certified(poly, first, 0.0, box_s)
 
-    a, b = 0.0, upper
-    fa, fb = margin_at(a), margin_at(b)
-    if fa is None or fb is None or fa < margin:
+    m0 = margin_at(0.0)
+    if m0 is None or m0[0] < margin:
         return _bisect(attempt, poly, box_s, f, *at_zero_then(at_zero, upper), tol)
-    fa, fb = fa - margin, fb - margin
-    if fb >= 0:
-        top = attempt(upper, f)
-        if top.certified:
-            return upper, top
-        return _bisect(attempt, poly, box_s, f, *at_zero_then(at_zero, upper), tol)
-    lo, best = 0.0, None
-    side = 0
-    for _ in range(MAX_BISECTIONS):  # Illinois converges in far fewer; a hard stop
-        if not (b - a > 0.5 * tol and fa >= 0):
+    a, b, b_fails = 0.0, upper, False  # s(a) >= margin; s(b) < margin once b_fails
+    x, fx, dx = 0.0, m0[0] - margin, m0[1]
+    root = None
+    for _ in range(MAX_BISECTIONS):  # Newton converges in far fewer; a hard stop
+        if b_fails and b - a <= 0.5 * tol:
+            root = a
             break
-        c = b - fb * (b - a) / (fb - fa)
-        c = min(max(c, a + 0.25 * tol), b - 0.25 * tol)
-        fc = margin_at(c)
-        if fc is None:
+        r = None if dx is None or not dx < 0 else x - fx / dx
+        if r is not None and fx < 0 and b - r <= 0.25 * tol and r > a:
+            root = r  # x = b fails, and its Newton estimate is within a quarter tol
             break
-        fc -= margin
-        if fc >= 0:
-            a, fa = c, fc
-            if side == 1:
-                fb *= 0.5
-            side = 1
+        if r is not None and a < r < b:
+            c = r + 0.125 * tol if fx >= 0 and r - x <= 0.25 * tol else r  # straddle
         else:
-            b, fb = c, fc
-            if side == -1:
-                fa *= 0.5
-            side = -1
-    # The final feasibility solve a quarter tolerance inside the root (alpha* - 0.75 tol
-    # at worst): right at the root CVXOPT needs ~5x the iterations and may end "unknown".
-    for trial in (a - 0.25 * tol, a):
-        if trial <= lo:
+            c = 0.5 * (a + b) if b_fails else upper
+        c = min(max(c, a + 0.25 * tol), b - 0.25 * tol) if b_fails else max(c, a)
+        res = margin_at(c)
+        if res is None:
             break
-        fin = attempt(trial, f)
+        x, fx, dx = c, res[0] - margin, res[1]
+        if fx >= 0:
+            if c >= upper:  # feasible at the upper end of the search
+                top = attempt(upper, f)
+                if top.certified:
+                    return upper, top
+                return _bisect(attempt, poly, box_s, f, *at_zero_then(at_zero, upper), tol)
+            a = c
+        else:
+            b, b_fails = c, True
+    # The final feasibility solve a quarter tolerance inside the root estimate: right at
+    # the root CVXOPT needs ~5x the iterations and may end "unknown".
+    lo, best = 0.0, None
+    for trial in ((root - 0.25 * tol, a) if root is not None else (a,)):
+        if trial <= lo:
+            continue
+        fin = attempt(trial, f, lmi.NEAR_ROOT_OPTIONS)
         if fin.certified:
             lo, best = _raise_to_certified(poly, fin, trial, box_s)
             break
@@ -342,18 +350,19 @@ def synthesize(spec: Spec) -> Design:
     solves = 0
     seconds = 0.0
 
-    def attempt(alpha, bound) -> C2Attempt:
+    def attempt(alpha, bound, first: dict | None = None) -> C2Attempt:
         nonlocal solves, seconds
         if poly.descriptor:
             res = lmi.solve_c2_descriptor(E_s, Dd_s, poly.p_index, alpha, box_s, bound,
-                                          d.margin)
+                                          d.margin, first)
         else:
-            res = lmi_direct.solve_c2(A_s, B_s, poly.p_index, alpha, box_s, bound, d.margin)
+            res = lmi_direct.solve_c2(A_s, B_s, poly.p_index, alpha, box_s, bound, d.margin,
+                                      first)
         solves += 1
         seconds += res.seconds
         return certify_c2(poly, res, alpha, box_s)
 
-    def margin_at(alpha) -> float | None:
+    def margin_at(alpha) -> tuple[float, float | None] | None:
         nonlocal solves, seconds
         if poly.descriptor:
             r = lmi.c2_margin(None, None, poly.p_index, alpha, box_s, f, E_s, Dd_s)
@@ -361,7 +370,7 @@ def synthesize(spec: Spec) -> Design:
             r = lmi_direct.c2_margin(A_s, B_s, poly.p_index, alpha, box_s, f)
         solves += 1
         seconds += r.seconds
-        return r.s
+        return None if r.s is None else (r.s, r.slope)
 
     if d.objective == "max_decay":
         alpha, best = _max_decay(attempt, margin_at, poly, box_s, f, d.max_decay_upper,
