@@ -293,3 +293,99 @@ def test_distinct_gives_np_unique_values():
               np.zeros(0)):
         got, want = distinct(v), np.unique(np.asarray(v, float))
         assert got.dtype == want.dtype and np.array_equal(got, want)
+
+
+OLD_SOLVES = {"standard": 11, "descriptor": 10}
+"""Solves of ``max_decay`` by Illinois regula falsi on the margin (before the Newton
+search) on the shipped configs, measured: the Newton search must make fewer."""
+
+
+def _search(spec, slope_scale=1.0):
+    """``_max_decay`` on a spec's standard-form C.2 (real solves) with counting closures
+    as ``synthesize`` builds them; ``slope_scale`` scales the slope the search sees (None:
+    no slope). Returns ``(alpha, attempt, solves)``."""
+    from pfctl.design import lmi_direct
+    from pfctl.design.synthesis import _max_decay, certify_c2
+
+    d = spec.design
+    poly, A_s, B_s, box = _scaled(spec)
+    f, n = d.input_bound.fraction, [0]
+
+    def attempt(alpha, bound, first=None):
+        n[0] += 1
+        res = lmi_direct.solve_c2(A_s, B_s, poly.p_index, alpha, box, bound, d.margin, first)
+        return certify_c2(poly, res, alpha, box)
+
+    def margin_at(alpha):
+        n[0] += 1
+        r = lmi_direct.c2_margin(A_s, B_s, poly.p_index, alpha, box, f)
+        if r.s is None:
+            return None
+        return r.s, None if slope_scale is None or r.slope is None else slope_scale * r.slope
+
+    alpha, best = _max_decay(attempt, margin_at, poly, box, f, d.max_decay_upper,
+                             d.bisection_tol, d.margin, d.objective)
+    return alpha, best, n[0]
+
+
+def _tight(spec, alpha):
+    """The margin of C.2 (picos reference) a tolerance above ``alpha`` is below the
+    strictness: C.2 is not feasible there."""
+    poly, A_s, B_s, box = _scaled(spec)
+    d = spec.design
+    above = lmi.c2_margin(A_s, B_s, poly.p_index, alpha + d.bisection_tol, box,
+                          d.input_bound.fraction)
+    return above.s is not None and above.s < d.margin
+
+
+@pytest.mark.parametrize("fraction", [0.5, 0.3, 0.8])
+def test_newton_search_is_certified_tight_and_cheaper(circle, fraction):
+    """The Newton search on the margin: its rate is certified in SI (the exact decay of
+    ``F = A + B K`` in ``P``, recomputed here at every corner), C.2 fails a tolerance
+    above it (picos reference), and it takes fewer solves than regula falsi did; on input
+    bounds other than the shipped one too (other margin curves)."""
+    spec, _ = circle
+    spec = spec if fraction == 0.5 else _with(spec, input_bound={
+        "fraction": fraction, "velocity_error": list(spec.design.input_bound.velocity_error)})
+    alpha, best, solves = _search(spec)
+    assert best.certified
+    poly = _scaled(spec)[0]
+    chk = best.margins
+    F = poly.A + poly.B @ chk["K"]
+    assert decay_certified(F, chk["P"]).min() >= alpha - 1e-9
+    assert _tight(spec, alpha)
+    if fraction == 0.5:
+        assert solves < OLD_SOLVES["standard"]
+
+
+@pytest.mark.parametrize("slope_scale", [None, 0.3, 4.0])
+def test_newton_search_safeguards_give_the_same_rate(circle, slope_scale):
+    """A missing slope (bisection of the bracket), one too small (Newton overshoots the
+    bracket) or too large (short steps): the search still ends at a certified rate within
+    the tolerance of the one with the true slope, C.2 failing a tolerance above it."""
+    spec, d = circle
+    alpha, best, _ = _search(spec, slope_scale)
+    assert best.certified
+    assert abs(alpha - d.attrs["alpha"]) <= spec.design.bisection_tol
+    assert _tight(spec, alpha)
+
+
+def test_design_solves_attribute_counts_the_solves(circle, monkeypatch):
+    """design.h5's ``solves`` is the number of C.2 solves the search made (the real
+    solvers, counted on the way), and fewer than before on every shipped standard config
+    (they share the design problem; uncertain_inertia: test_uncertain_inertia.py)."""
+    from pfctl.design import lmi_direct
+
+    spec, d = circle
+    n = [0]
+    for name in ("c2_margin", "solve_c2"):
+        real = getattr(lmi_direct, name)
+
+        def counted(*a, _real=real, **k):
+            n[0] += 1
+            return _real(*a, **k)
+
+        monkeypatch.setattr(lmi_direct, name, counted)
+    again = synthesize(spec)
+    assert again.attrs["solves"] == n[0] == d.attrs["solves"] < OLD_SOLVES["standard"]
+    assert again.attrs["alpha"] == d.attrs["alpha"]

@@ -178,3 +178,65 @@ def test_affine_expressions_evaluate_as_matrices():
 def _single(E, prob):
     prob.lmis = [E]
     return prob
+
+
+def _slope_fd(fn, data, alpha, h=1e-5):
+    """Finite difference of ``s(alpha)`` of second order [s]: central, one-sided at 0."""
+    A_s, B_s, p, box_s, f = data
+
+    def s(a):
+        return fn(A_s, B_s, p, a, box_s, f).s
+
+    if alpha - h < 0:
+        return (-3.0 * s(alpha) + 4.0 * s(alpha + h) - s(alpha + 2 * h)) / (2 * h)
+    return (s(alpha + h) - s(alpha - h)) / (2 * h)
+
+
+@pytest.mark.parametrize("name", ["paper_circle", "straight_line"])
+def test_margin_slope_agrees_with_picos_and_a_finite_difference(name, config_design):
+    """``ds/dalpha`` from the vertex LMIs' multipliers (envelope theorem, the slope the
+    Newton search of ``max_decay`` steps with): the direct form equals picos's (duals of
+    the same solve), and both equal a finite difference of ``s`` itself (independent:
+    no multipliers) to 1e-4 of its size; a slope built with ``Y`` for ``2 Y`` must not."""
+    spec, design = config_design(name)
+    data = _c2_data(spec)
+    A_s, B_s, p, box_s, f = data
+    alpha = design.attrs["alpha"]
+    for a in (0.0, 0.5 * alpha, alpha, spec.design.max_decay_upper):
+        ref = lmi.c2_margin(A_s, B_s, p, a, box_s, f)
+        new = lmi_direct.c2_margin(A_s, B_s, p, a, box_s, f)
+        assert ref.slope is not None and new.slope is not None and new.slope < 0
+        assert new.slope == pytest.approx(ref.slope, rel=TOL, abs=TOL)
+        fd = _slope_fd(lmi_direct.c2_margin, data, a)
+        assert new.slope == pytest.approx(fd, rel=1e-4)
+        assert 0.5 * new.slope != pytest.approx(fd, rel=0.1)  # the mutation: Y for 2 Y
+
+
+def test_blocks_read_cvxopt_cone_vectors():
+    """``sdp._blocks``: a cone vector of two symmetric blocks (column-major, CVXOPT's
+    layout, only the lower triangle meaningful) back to the matrices."""
+    rng = np.random.default_rng(4)
+    A, B = rng.normal(size=(3, 3)), rng.normal(size=(2, 2))
+    A, B = A + A.T, B + B.T
+    lowA, lowB = np.tril(A), np.tril(B)  # the upper triangle left zero, as CVXOPT may
+    z = np.concatenate([lowA.ravel(order="F"), lowB.ravel(order="F")])
+    got = sdp._blocks(z, [3, 2])
+    np.testing.assert_array_equal(got[0], A)
+    np.testing.assert_array_equal(got[1], B)
+
+
+def test_near_root_solve_is_the_ldl_fallback_solve(config_design):
+    """C.2's final feasibility solve near the largest decay rate starts with LDL
+    (``lmi.NEAR_ROOT_OPTIONS``): there CHOL ends "unknown" and the default strategy falls
+    back to the same LDL solve, so both give the same answer, in fewer iterations."""
+    spec, design = config_design("paper_circle")
+    A_s, B_s, p, box_s, f = _c2_data(spec)
+    a = design.attrs["alpha"]
+    r0 = lmi_direct.solve_c2(A_s, B_s, p, a, box_s, f, spec.design.margin)
+    r1 = lmi_direct.solve_c2(A_s, B_s, p, a, box_s, f, spec.design.margin,
+                             lmi.NEAR_ROOT_OPTIONS)
+    r2 = lmi.solve_c2(A_s, B_s, p, a, box_s, f, spec.design.margin, lmi.NEAR_ROOT_OPTIONS)
+    assert r0.status == r1.status == r2.status
+    _same_arrays(r1.Y, r0.Y)
+    _same_arrays(r1.W, r0.W)
+    _same_arrays(r2.W, r1.W)

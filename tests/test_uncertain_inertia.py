@@ -393,3 +393,19 @@ def test_bad_plant_q_is_refused(uncertain, plant, key, expected):
         spec_from_mapping(data)
     assert err.value.path == key
     assert expected in err.value.message
+
+
+def test_descriptor_margin_slope_is_the_finite_difference(uncertain):
+    """The slope of the descriptor margin (picos duals of the 6x6 vertex LMIs, with
+    ``d/dalpha`` of their ``alpha E_j Y`` block) against a finite difference of ``s``;
+    and the Newton search took fewer solves than regula falsi did (10)."""
+    spec, _, d = uncertain
+    poly, E_s, D_s, box, f = _scaled_problem(spec, d.p_range)
+    h = 1e-5
+    for a in (0.05, d.attrs["alpha"]):
+        r = lmi.c2_margin(None, None, poly.p_index, a, box, f, E_s, D_s)
+        up = lmi.c2_margin(None, None, poly.p_index, a + h, box, f, E_s, D_s).s
+        dn = lmi.c2_margin(None, None, poly.p_index, a - h, box, f, E_s, D_s).s
+        assert r.slope is not None and r.slope < 0
+        assert r.slope == pytest.approx((up - dn) / (2 * h), rel=1e-4)
+    assert d.attrs["solves"] < 10
