@@ -459,7 +459,7 @@ def test_killed_design_keeps_previous_design(sig, circle_design, tmp_path, pfctl
     ``.design.h5.*.tmp`` (nothing runs after SIGKILL); SIGINT cleans it up."""
     killed = 0
     replaced_after_rename = []
-    for delay in (0.2, 0.4, 0.6, 0.8, 1.0, 1.2):
+    for delay in (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.2):  # design ~0.6 s wall
         out = tmp_path / f"run_{delay}"
         shutil.copytree(circle_design, out)
         old = sha(out / "design.h5")
