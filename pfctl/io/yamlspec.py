@@ -15,7 +15,7 @@ import typing
 from pathlib import Path
 
 import yaml
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from .. import spec as spec_mod
 from ..build import check_model  # also imported from here by pfctl.sweep
@@ -85,8 +85,28 @@ def _construct_float(loader, node):
     return yaml.SafeLoader.construct_yaml_float(loader, node)
 
 
+def _refusing(constructor, what: str, detail: bool = False):
+    """``constructor`` with one refusal line where PyYAML's own raises a Python error
+    (``!!float x``: ValueError, ``!!bool x``: KeyError, ``2001-02-30``: ValueError), which
+    would otherwise be an internal error (exit 3) instead of bad input."""
+    def construct(loader, node):
+        try:
+            return constructor(loader, node)
+        except (ValueError, KeyError, AttributeError, TypeError, OverflowError) as exc:
+            why = f" ({exc})" if detail and str(exc) else ""
+            raise SpecError("", f"line {node.start_mark.line + 1}: "
+                                f"{str(node.value)[:40]!r} is not {what}{why}") from None
+    return construct
+
+
 _StrictLoader.add_constructor("tag:yaml.org,2002:int", _construct_int)
-_StrictLoader.add_constructor("tag:yaml.org,2002:float", _construct_float)
+_StrictLoader.add_constructor("tag:yaml.org,2002:float",
+                              _refusing(_construct_float, "a YAML float"))
+_StrictLoader.add_constructor("tag:yaml.org,2002:bool", _refusing(
+    yaml.SafeLoader.yaml_constructors["tag:yaml.org,2002:bool"], "a YAML boolean"))
+_StrictLoader.add_constructor("tag:yaml.org,2002:timestamp", _refusing(
+    yaml.SafeLoader.yaml_constructors["tag:yaml.org,2002:timestamp"], "a date or time",
+    detail=True))
 
 _MAX_VALUES = 200_000
 """Most values a spec may hold, aliases expanded (refuses "billion laughs" files; a spec
@@ -247,8 +267,6 @@ def _did_you_mean(loc, model=Spec, tag_models=None) -> str | None:
     """The closest field name of the model that holds an unknown key, if any is close."""
     import difflib
 
-    from pydantic import BaseModel
-
     tag_models = PATH_TYPES if tag_models is None else tag_models
     for part in loc[:-1]:
         if isinstance(part, int):
@@ -371,8 +389,9 @@ def _kind(value) -> str:
     return f"a single value ({type(value).__name__} {_short(value)})"
 
 
-PATH_TYPES = {"straight": spec_mod.StraightPath, "circle": spec_mod.CirclePath,
-              "lawnmower": spec_mod.LawnmowerPath, "waypoints": spec_mod.WaypointPath}
+PATH_TYPES: dict[str, type[BaseModel]] = {
+    "straight": spec_mod.StraightPath, "circle": spec_mod.CirclePath,
+    "lawnmower": spec_mod.LawnmowerPath, "waypoints": spec_mod.WaypointPath}
 """Path type tag -> its model (the tags pydantic puts into error locations)."""
 UNION_TAGS = frozenset(PATH_TYPES)
 
@@ -440,7 +459,6 @@ def load_spec(path: str | Path) -> tuple[Spec, str]:
 def field_range(loc) -> str | None:
     """``[lo, hi]`` of the scalar field at a pydantic error location, if it has both."""
     import annotated_types as at
-    from pydantic import BaseModel
 
     model: type[BaseModel] | None = Spec
     ann = None
