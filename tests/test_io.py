@@ -6,6 +6,7 @@ import math
 import os
 import shutil
 import stat
+import subprocess
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -95,14 +96,73 @@ def test_malformed_yaml(text, fragment):
     ("a: 1\nb: !!bool maybe\n", "line 2: 'maybe' is not a YAML boolean"),
     ("a: !!timestamp soon\n", "line 1: 'soon' is not a date or time"),
     ("a: 2001-02-30\n", "line 1: '2001-02-30' is not a date or time (day is out of range"),
+    ('a: !!float ""\n', "line 1: '' is not a YAML float"),
+    ("a: !!float\n", "line 1: '' is not a YAML float"),
+    ('a: !!float "_"\n', "line 1: '_' is not a YAML float"),
+    ('a: [1.0, !!float "__"]\n', "line 1: '__' is not a YAML float"),
+    ("a: !!timestamp 99999-01-01\n", "line 1: '99999-01-01' is not a date or time"),
+    ("a: !!timestamp\n", "line 1: '' is not a date or time"),
 ])
 def test_tagged_scalars_that_python_refuses_are_one_line(text, fragment):
-    """PyYAML's constructors raise ValueError / KeyError on these (an internal error, exit
-    3, before): bad input, one line."""
+    """PyYAML's constructors raise ValueError / KeyError / IndexError (``!!float ""``) on
+    these (an internal error, exit 3, before): bad input, one line."""
     with pytest.raises(SpecError) as info:
         parse_yaml(text, "s.yaml")
     assert one_line(info.value).startswith(f"s.yaml: {fragment}"), str(info.value)
     assert parse_yaml("a: !!float 1\nb: !!bool yes\nc: 2001-02-28\n")["a"] == 1.0
+
+
+@pytest.mark.parametrize("text", ["a: !!timestamp soon\n", "a: !!timestamp 99999-01-01\n",
+                                  "a: !!timestamp\n"])
+def test_timestamp_refusal_tells_no_pyyaml_internals(text):
+    """A reason is given for datetime's ValueError only ('day is out of range for month'),
+    never PyYAML's AttributeError ('NoneType' object has no attribute 'groupdict')."""
+    with pytest.raises(SpecError) as info:
+        parse_yaml(text, "s.yaml")
+    msg = one_line(info.value)
+    assert msg.endswith("is not a date or time"), msg
+    assert "NoneType" not in msg and "groupdict" not in msg, msg
+
+
+_K2_LINE = CIRCLE_TEXT[:CIRCLE_TEXT.index("  K2: 0.03")].count("\n") + 1
+_SWEEP_TEXT = (Path(__file__).resolve().parents[1] / "configs" / "sweep_small.yaml").read_text()
+
+
+@pytest.mark.parametrize("command, value, fragment", [
+    ("design", '!!float ""', "'' is not a YAML float"),
+    ("design", "!!float", "'' is not a YAML float"),
+    ("design", '!!float "_"', "'_' is not a YAML float"),
+    ("design", "!!timestamp soon", "'soon' is not a date or time"),
+    ("design", "!!timestamp 99999-01-01", "'99999-01-01' is not a date or time"),
+    ("design", "!!timestamp", "'' is not a date or time"),
+    ("sweep", '[!!float "", 0.04]', "'' is not a YAML float"),
+    ("sweep", "[!!float , 0.04]", "'' is not a YAML float"),
+    ("sweep", '[0.02, !!float "_"]', "'_' is not a YAML float"),
+    ("sweep", "[!!timestamp soon, 0.04]", "'soon' is not a date or time"),
+])
+def test_tagged_scalar_refusals_from_the_command_line(tmp_path, pfctl_exe, command, value,
+                                                      fragment):
+    """The console script (design through entry.py, sweep through typer): exit 2, one
+    line naming the file, the line and the value, no traceback, nothing written."""
+    if command == "design":
+        text = CIRCLE_TEXT.replace("  K2: 0.03", f"  K2: {value}", 1)
+        line = _K2_LINE
+    else:
+        assert "guidance.K2: [0.02, 0.04]" in _SWEEP_TEXT
+        text = _SWEEP_TEXT.replace("guidance.K2: [0.02, 0.04]", f"guidance.K2: {value}", 1)
+        text = text.replace("base: paper_circle.yaml", f"base: {CIRCLE}", 1)
+        line = text[:text.index("guidance.K2:")].count("\n") + 1
+    src = tmp_path / "bad.yaml"
+    src.write_text(text)
+    out = tmp_path / "out"
+    p = subprocess.run([str(pfctl_exe), command, str(src), "--out", str(out)],
+                       capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert p.returncode == 2, (p.returncode, p.stdout, p.stderr)
+    assert p.stdout == "" and "Traceback" not in p.stderr, p.stderr
+    lines = p.stderr.splitlines()
+    assert len(lines) == 1, p.stderr
+    assert lines[0] == f"pfctl: error: {src}: line {line}: {fragment}", lines[0]
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["bad.yaml"]
 
 
 def test_alias_bomb_is_refused_quickly():
