@@ -2,9 +2,9 @@
 # half-circle turns of radius 100 m (curvature piecewise constant: 0 and +-1/100 1/m).
 # Turning at 2 m/s on a 100 m radius asks r = 0.02 rad/s (1.1 deg/s), near what the
 # vessel can do; gains as in paper_circle.yaml.
-# Sampled-data certificate (docs/theory.md sec. 10): T_max = 7.83 s without delay and
-# 3.48 s with one sample of delay (the 100 m turns bind); 10 Hz certified both ways
-# (margins 4.30e-3, 4.28e-3).
+# Sampled-data certificate (docs/theory.md sec. 10): T_max = 7.77 s without delay and
+# 3.45 s with one sample of delay (the 100 m turns bind); 10 Hz certified both ways
+# (margins 4.31e-3, 4.29e-3).
 vessel:
   model: supply
   # Ideal thrusters. The lag certificate (docs/theory.md sec. 6.9) does not cover this path:

@@ -16,9 +16,9 @@
 # - The design model is Fossen's full linear maneuvering model (docs/theory.md sec. 2.1): at
 #   u_d = 2 m/s the vessel is open-loop unstable (+0.0030 1/s). Redesigned on it, with the
 #   same knobs: alpha* = 0.1156 1/s (0.1269 on the paper's rigid-body-only D1).
-# - Sampled-data certificate (docs/theory.md sec. 10): T_max = 7.84 s without delay and
-#   3.48 s with one sample of delay; 10 Hz is certified both ways (margins 4.38e-3 and
-#   4.36e-3). configs/paper_circle_10hz.yaml runs it at 10 Hz with 0.1 s of delay.
+# - Sampled-data certificate (docs/theory.md sec. 10): T_max = 7.78 s without delay and
+#   3.46 s with one sample of delay; 10 Hz is certified both ways (margins 4.39e-3 and
+#   4.37e-3). configs/paper_circle_10hz.yaml runs it at 10 Hz with 0.1 s of delay.
 vessel:
   model: supply
   # Ideal thrusters. The thruster-lag certificate (docs/theory.md sec. 6.9) holds for a

@@ -4,8 +4,8 @@
 # s_{k+1} = s_k + T s_dot_k (as pfctl_step does). Design and tuning as paper_circle.yaml.
 #
 # Sampled-data certificate (docs/theory.md sec. 10): with the delay fixed at 0.1 s,
-# T_max = 8.08 s (velocity loop 13.0 s, whole loop at the path 8.08 s); margin at 10 Hz
-# 4.36e-3 (radius 0.9956 of the whole loop against 1). verify checks sample_time <= T_max
+# T_max = 8.02 s (velocity loop 13.1 s, whole loop at the path 8.02 s); margin at 10 Hz
+# 4.37e-3 (radius 0.9956 of the whole loop against 1). verify checks sample_time <= T_max
 # and V1 at the 4001 sample instants (it rises once, by < 1 %, where y1 changes sign).
 #   pfctl design configs/paper_circle_10hz.yaml --out results/circle10 && \
 #   pfctl simulate results/circle10 --no-plot && pfctl verify results/circle10

@@ -1,7 +1,7 @@
 # A straight track due north-east, the vessel starting 106 m to port of it heading east.
 # Same vessel, guidance and design choices as paper_circle.yaml (see its comments).
-# Sampled-data certificate (docs/theory.md sec. 10): T_max = 7.84 s without delay and
-# 3.48 s with one sample of delay; 10 Hz certified both ways (margins 4.39e-3, 4.37e-3).
+# Sampled-data certificate (docs/theory.md sec. 10): T_max = 7.78 s without delay and
+# 3.46 s with one sample of delay; 10 Hz certified both ways (margins 4.40e-3, 4.38e-3).
 vessel:
   model: supply
   # Ideal thrusters. The lag certificate (docs/theory.md sec. 6.9) does not cover this path:

@@ -7,8 +7,8 @@
 # still holds it): for steady state under current see sweep_current.yaml (900 s). The
 # baseline runs with its rule-tuned defaults (pfctl.baseline, docs/theory.md sec. 7).
 #   pfctl sweep configs/sweep_compare.yaml          # -> results/sweep_compare/
-# Sampled-data certificate: the kaminer rows use paper_circle's design (T_max 7.84 s,
-# 3.48 s with one sample of delay; 10 Hz certified); ilos_pid has no certificate at all
+# Sampled-data certificate: the kaminer rows use paper_circle's design (T_max 7.78 s,
+# 3.46 s with one sample of delay; 10 Hz certified); ilos_pid has no certificate at all
 # (continuous or sampled). The truth-plant errors are not part of it.
 base: paper_circle.yaml
 description: kaminer vs ilos_pid, truth plant with +-20 % parameter errors and current

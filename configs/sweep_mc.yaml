@@ -7,7 +7,7 @@
 # with V1's increments between 2 Hz samples; at 1e-6 the integration error alone made 2 of
 # the 1000 runs miss its 2 % tolerance (3.4 % at worst), at 1e-8 the worst is 5e-4.
 #   pfctl sweep configs/sweep_mc.yaml               # -> results/sweep_mc/
-# Sampled-data certificate: the design is paper_circle's (T_max 7.84 s, 3.48 s with one
+# Sampled-data certificate: the design is paper_circle's (T_max 7.78 s, 3.46 s with one
 # sample of delay; 10 Hz certified). The truth-plant errors and the current of the Monte
 # Carlo runs are not part of it (as for the continuous certificate).
 base: paper_circle.yaml
