@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pfctl.design import lag, sampled
+from pfctl.design import lag, sampled, scan
 from pfctl.io.yamlspec import spec_from_mapping
 from pfctl.simulate import build_loop
 
@@ -202,9 +202,9 @@ def test_root_finding_of_T_vel_agrees_with_the_scan_of_feasibility_solves(circle
     ``velocity_certificate``, 34 solves): both are within ``RTOL`` of the same boundary."""
     _, design, ves, _, _ = circle
     mo = lag.vertex_models(design, ves)
-    scan = sampled.first_failure(lambda T: lag.velocity_certificate(mo, T)[0], lag.T_LO,
-                                 lag.T_HI, lag.RTOL)
-    assert abs(tmax["velocity"] - scan) <= 2 * lag.RTOL * scan
+    ref = scan.first_failure(lambda T: lag.velocity_certificate(mo, T)[0], lag.T_LO,
+                             lag.T_HI, lag.RTOL)
+    assert abs(tmax["velocity"] - ref) <= 2 * lag.RTOL * ref
     assert tmax["velocity"] < lag.unstable_velocity(design, ves)
 
 
@@ -229,3 +229,32 @@ def test_common_lyapunov_margin_changes_sign_at_the_closed_form_boundary():
         if sign > 0:  # the X of a positive margin is a certificate with the decay
             M = (A0 + t * np.eye(2)).T @ X + X @ (A0 + t * np.eye(2)) + 2 * d * X
             assert np.linalg.eigvalsh(M).max() < 0 and np.linalg.eigvalsh(X).min() > 0
+
+
+def test_a_nan_X_of_the_margin_solve_falls_back_to_the_confirmation_solve(circle,
+                                                                            monkeypatch):
+    """``velocity_margin`` of an ``X`` with a nan is ``-inf`` (not eigh's LinAlgError), so
+    ``velocity_t_max`` confirms ``T_vel`` by ``velocity_certificate`` instead and lands on
+    the same period."""
+    from pfctl.design import lmi_direct
+
+    _, design, ves, _, _ = circle
+    mo = lag.vertex_models(design, ves)
+    T_up = lag.unstable_velocity(design, ves)
+    T_vel = lag.velocity_t_max(mo, T_up)
+    n = mo.mid[0].shape[-1] + mo.mid[1].shape[-1]
+    assert lag.velocity_margin(mo, T_vel, np.full((n, n), np.nan)) == -np.inf
+    orig, calls = lmi_direct.common_lyapunov_margin, []
+
+    def nan_X(A_list, decay, cond_max=1e3):
+        st, s, X, secs = orig(A_list, decay, cond_max)
+        return st, s, (None if X is None else np.full(X.shape, np.nan)), secs
+
+    def certificate(mo, T, solver=True, _vc=lag.velocity_certificate):
+        calls.append(T)
+        return _vc(mo, T, solver)
+
+    monkeypatch.setattr(lmi_direct, "common_lyapunov_margin", nan_X)
+    monkeypatch.setattr(lag, "velocity_certificate", certificate)
+    assert lag.velocity_t_max(mo, T_up) == T_vel
+    assert calls == [T_vel]

@@ -108,6 +108,26 @@ def test_ladder_index_at_and_between_ladder_periods(k):
     assert scan.ladder_top(1e-3, 1e3) == 19 and scan.ladder_top(1.0, 1.5) == 1
 
 
+def test_very_large_and_small_starts_clip_to_the_ladder():
+    """``T / T_lo`` overflowed for ``start = 1e306`` (OverflowError in ``floor``)."""
+    assert scan.ladder_index(1e306, 1e-3, 19) == 19
+    assert scan.ladder_index(1e-310, 1e-3, 19) == 0
+    for start in (1e306, 1.7e308, 1e-310):
+        assert scan.first_failure(_smooth(7.8), start=start) == plain_scan(_smooth(7.8))
+
+
+def test_a_failing_T_lo_alone_does_not_give_zero():
+    """0.0 only if no ladder period the search visits passes: from the middle of the
+    ladder it finds the pass above a failing ``T_lo``."""
+    def margin(T):
+        return -1.0 if T < 2e-3 else 10.0 - T
+
+    assert plain_scan(margin) == 0.0
+    T = scan.first_failure(margin)
+    assert margin(T) > 0 and margin(T * (1 + 1e-3)) <= 0
+    assert scan.first_failure(lambda T: -1.0) == 0.0
+
+
 def test_lazy_upper_bounds_hold_and_are_needed():
     """``LazyNorms.up`` bounds every row's exact norm (a smooth stack with a spike); the
     coarse norm alone (no Frobenius term) does not, so the term is needed."""
@@ -139,6 +159,49 @@ def test_line_maxima_equal_every_norm_bit_for_bit(seed, mixes):
     assert lazy == full
     rho = np.linalg.norm(Ms, 2, axis=(1, 2))
     assert lazy[1] == int(np.argmax(rho)) and abs(lazy[0] - rho.max()) <= 1e-12
+
+
+@pytest.mark.parametrize("row", [0, 500, 507, 1000])
+@pytest.mark.parametrize("value", [np.nan, np.inf, 1e200])
+def test_line_maxima_keep_a_non_finite_norm(row, value):
+    """A nan / inf norm (or one whose ``M^T M`` overflows) on a coarse or a fine row, or a
+    nan in the cover, makes a maximum non-finite, lazily and with every norm; before, the
+    lazy maxima skipped it (nan meant "not computed") and ``check`` dropped it."""
+    rng = np.random.default_rng(1)
+    t = np.linspace(0.0, 1.0, 1001)
+    Ms = rng.normal(size=(4, 4)) + t[:, None, None] * rng.normal(size=(4, 4))
+    Ms[row, 0, 0] = value
+    extra = np.full(1000, 1e-3)
+    for step in (gridnorms.COARSE_STEP, 1001):
+        with np.errstate(invalid="ignore", over="ignore"):
+            rho, _, cover = gridnorms.line_maxima(Ms, None, None, extra, step)
+        assert not (np.isfinite(rho) and np.isfinite(cover)), step
+    e2 = np.full(1000, 1e-3)
+    e2[min(row, 998)] = np.nan
+    Ms[row, 0, 0] = 0.0
+    for step in (gridnorms.COARSE_STEP, 1001):
+        assert not np.isfinite(gridnorms.line_maxima(Ms, None, None, e2, step)[2]), step
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf])
+@pytest.mark.parametrize("delay", [0.0, 0.1])
+def test_check_with_a_non_finite_row_certifies_nothing(circle, value, delay):
+    """A gain row ``K_s`` with a nan / inf entry (so ``Psi`` and the cover's norms there are
+    not finite) gives margin ``-inf``, with lazy norms and with every norm."""
+    from dataclasses import replace
+
+    _, design, ves, _, _ = circle
+    mo = sampled.models(design, ves)
+    assert sampled.check(design, ves, 0.1, delay, prepared=mo).margin > 0
+    for row in (500, 507):
+        As, Bs, Ks = mo.lines[0]
+        Ks = Ks.copy()
+        Ks[row, 0, 0] = value
+        bad = replace(mo, lines=((As, Bs, Ks),) + mo.lines[1:], norms=())
+        for every in (False, True):
+            with np.errstate(invalid="ignore", over="ignore"):
+                c = sampled.check(design, ves, 0.1, delay, prepared=bad, every_norm=every)
+            assert c.margin == -np.inf and c.rho_bound == np.inf, (row, every)
 
 
 @pytest.mark.parametrize("T, delay", [(0.1, 0.0), (0.1, 0.1), (3.6, 3.6), (3.47, 3.47),

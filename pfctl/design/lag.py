@@ -16,15 +16,16 @@ Two certificates, as for sampled data (:mod:`pfctl.design.sampled`, sec. 10.3/10
 - the *whole loop with the lag*, linearized at the path for each curvature of the path:
   spectral abscissa below zero is local exponential stability.
 
-``T_lag_max = min(T_vel, T_loc)``, each the end of the first certified interval of time
-constants. No I/O. SI units: time constants [s], decay rates [1/s].
+``T_lag_max = min(T_vel, T_loc)``, each the end of an interval of time constants on which
+its margin is positive (the searches of :mod:`pfctl.design.scan`, sec. 10.5). No I/O. SI
+units: time constants [s], decay rates [1/s].
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import lyap, sampled
+from . import lyap, sampled, scan
 from .polytope import distinct, sym
 
 LAG_DECAY = 1e-4
@@ -68,6 +69,8 @@ def velocity_margin(mo: sampled.Models, T: float, X: np.ndarray) -> float:
     (and in every ``q`` in ``D``), so the vertices bound the whole box; positive: the
     velocity-error loop with the lag is exponentially stable for any ``p(t)`` in range."""
     X = sym(np.asarray(X, float))
+    if not np.isfinite(X).all():  # eigh would raise
+        return float("-inf")
     w, U = np.linalg.eigh(X)
     if not np.all(np.isfinite(w)) or w.min() <= 0:
         return float("-inf")
@@ -149,19 +152,19 @@ def t_max(design, vessel, kin=None, kappas=(), solver: bool = True,
     and ``T_lag_max``, their minimum. With the solver, ``velocity`` comes from
     :func:`velocity_t_max` below the frozen-``p`` loss of stability ``T_unstable``
     (:func:`unstable_velocity`, computed here if not given); without, the scan of
-    :func:`pfctl.design.sampled.first_failure` on the solver-free centre matrix."""
+    :func:`pfctl.design.scan.first_failure` on the solver-free centre matrix."""
     mo = vertex_models(design, vessel)
     if solver:
         T_up = unstable_velocity(design, vessel) if T_unstable is None else T_unstable
         vel = velocity_t_max(mo, T_up)
     else:
-        vel = sampled.first_failure(lambda T: velocity_certificate(mo, T, False)[0],
-                                    T_LO, T_HI, RTOL)
+        vel = scan.first_failure(lambda T: velocity_certificate(mo, T, False)[0],
+                                 T_LO, T_HI, RTOL)
     loc = float("inf")
     if kin is not None and len(kappas):
         lins = sampled.local_models(design, vessel, kin, kappas)
-        loc = sampled.first_failure(lambda T: -local_abscissa(lins, T), T_LO, T_HI, RTOL,
-                                    start=vel if vel > 0 else None)
+        loc = scan.first_failure(lambda T: -local_abscissa(lins, T), T_LO, T_HI, RTOL,
+                                 start=vel if vel > 0 else None)
     return dict(velocity=float(vel), local=float(loc), T_lag_max=float(min(vel, loc)))
 
 
@@ -192,15 +195,15 @@ def velocity_t_max(mo: sampled.Models, T_up: float) -> float:
     :func:`velocity_certificate`), else by :func:`velocity_certificate` itself (stepping
     down by ``RTOL`` at most three times if the solve there fails). If a margin solve
     fails or :data:`MAX_MARGIN_SOLVES` do not close the bracket (never seen), the scan of
-    :func:`pfctl.design.sampled.first_failure` on :func:`velocity_certificate` decides,
+    :func:`pfctl.design.scan.first_failure` on :func:`velocity_certificate` decides,
     as before. paper_circle: 4 margin solves and a solver-free recheck instead of 34
     solves.
     """
     from .lmi_direct import common_lyapunov_margin
 
-    def scan():
-        return sampled.first_failure(lambda T: velocity_certificate(mo, T)[0], T_LO, T_HI,
-                                     RTOL)
+    def fallback():  # the scan on velocity_certificate
+        return scan.first_failure(lambda T: velocity_certificate(mo, T)[0], T_LO, T_HI,
+                                  RTOL)
 
     Xs: dict = {}  # the margin solves' X, by period
 
@@ -209,11 +212,11 @@ def velocity_t_max(mo: sampled.Models, T_up: float) -> float:
         return None if s is None else float(s)
 
     if not (np.isfinite(T_up) and T_LO < T_up < T_HI):
-        return scan()
+        return fallback()
     hi = T_up * (1 + 2 * RTOL)
     fails: list = [(hi, g(hi))]
     if fails[0][1] is None or fails[0][1] > 0:
-        return scan()
+        return fallback()
     passes: list = []
     lo = None
 
@@ -225,7 +228,7 @@ def velocity_t_max(mo: sampled.Models, T_up: float) -> float:
     for _ in range(MAX_MARGIN_SOLVES):
         v = g(t)
         if v is None:
-            return scan()
+            return fallback()
         if v > 0:
             lo = t
             passes.append((t, v))
@@ -252,7 +255,7 @@ def velocity_t_max(mo: sampled.Models, T_up: float) -> float:
         if lo is not None and t >= hi:
             t = 0.5 * (lo + hi)
     else:
-        return scan()
+        return fallback()
     T = lo
     if Xs.get(T) is not None and velocity_margin(mo, T, Xs[T]) > 0:
         return float(T)  # the margin solve's own X, rechecked: no further solve
@@ -260,7 +263,7 @@ def velocity_t_max(mo: sampled.Models, T_up: float) -> float:
         if velocity_certificate(mo, T)[0] > 0:
             return float(T)
         T *= 1 - RTOL
-    return scan()
+    return fallback()
 
 
 def unstable_velocity(design, vessel, n_grid: int = 201, T_hi: float = T_HI) -> float:
@@ -276,8 +279,8 @@ def unstable_velocity(design, vessel, n_grid: int = 201, T_hi: float = T_HI) -> 
 
     # the search starts at the ladder period below the crossing of every 10th point
     # (a subset of the grid: at or above the whole grid's crossing)
-    start = sampled.first_failure(lambda T: margin(T, 10), T_LO, T_hi, 1.0)
-    return sampled.first_failure(margin, T_LO, T_hi, RTOL, start=start)
+    start = scan.first_failure(lambda T: margin(T, 10), T_LO, T_hi, 1.0)
+    return scan.first_failure(margin, T_LO, T_hi, RTOL, start=start)
 
 
 def recheck(design, vessel, T: float, kin=None, kappas=(), X=None) -> dict:

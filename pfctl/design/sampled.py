@@ -33,7 +33,7 @@ from . import lyap
 from .gridnorms import COARSE_STEP, line_maxima, norm2
 from .hold import EIG_COND_MAX, hold_blocks, hold_factory  # noqa: F401 - re-exported
 from .polytope import distinct, interpolate_W, sym
-from .scan import SCAN_FACTOR, first_failure, refine  # noqa: F401 - re-exported
+from .scan import first_failure
 
 GRID_POINTS = 1001
 """Default number of ``p`` values per ``q`` corner (the same as ``verify.grid_points``)."""
@@ -244,13 +244,20 @@ def models(design, vessel, n_grid: int = GRID_POINTS) -> Models:
                   tuple(hold_factory(A, B) for A, B, _ in mats + (mid_m,)))
 
 
-def centre_radius(mo: Models, T: float, delay: float) -> float:
-    """Spectral radius of ``Psi`` at the middle of the range (first ``q`` corner): one
-    small eigenvalue problem. :func:`check` needs it below one (else its margin is
-    ``-inf``), so its crossing is an upper end of the velocity loop's ``T_max``."""
+def center_matrix(mo: Models, T: float, delay: float) -> tuple[np.ndarray, float]:
+    """``(Psi_c, radius)``: ``Psi`` at the middle of the range (first ``q`` corner), on
+    which :func:`check` solves for ``X``, and its spectral radius (one small eigenvalue
+    problem)."""
     Am, Bm, Km = mo.mid
     Psi_c = loop_matrix(Am, Bm, Km, T, delay, hold=mo.holds[-1] if mo.holds else None)
-    return float(max(abs(np.linalg.eigvals(Psi_c))))
+    return Psi_c, float(max(abs(np.linalg.eigvals(Psi_c))))
+
+
+def center_radius(mo: Models, T: float, delay: float) -> float:
+    """Spectral radius of ``Psi`` at the middle of the range (:func:`center_matrix`).
+    :func:`check` needs it below one (else its margin is ``-inf``), so its crossing is an
+    upper end of the velocity loop's ``T_max``."""
+    return center_matrix(mo, T, delay)[1]
 
 
 def check(design, vessel, T: float, delay: float = 0.0, n_grid: int = GRID_POINTS,
@@ -272,14 +279,15 @@ def check(design, vessel, T: float, delay: float = 0.0, n_grid: int = GRID_POINT
     The maxima over the grid come from :func:`pfctl.design.gridnorms.line_maxima`
     (exact norms only where an upper bound reaches the maximum; the same floats);
     ``every_norm`` True computes every norm instead (the reference, for the tests).
+    A grid maximum that is not finite (a ``nan`` or ``inf`` norm) certifies nothing: the
+    margin is ``-inf`` and ``rho_bound`` ``inf``.
     """
     mo = prepared if prepared is not None else models(design, vessel, n_grid)
     p = mo.p
-    Am, Bm, Km = mo.mid
     hold = mo.holds or (None,) * (len(mo.lines) + 1)
-    Psi_c = loop_matrix(Am, Bm, Km, T, delay, hold=hold[-1])
+    Psi_c, radius = center_matrix(mo, T, delay)
     nh = n_history(T, delay)
-    if max(abs(np.linalg.eigvals(Psi_c))) >= 1:
+    if not radius < 1:
         return SampledCertificate(T, delay, -np.inf, np.inf, np.inf, np.inf,
                                   float(0.5 * (p[0] + p[-1])), nh,
                                   np.full(Psi_c.shape, np.nan))
@@ -294,8 +302,9 @@ def check(design, vessel, T: float, delay: float = 0.0, n_grid: int = GRID_POINT
         sr = float("nan")
     for i, (As, Bs, Ks) in enumerate(mo.lines):
         Psis = loop_matrix(As, Bs, Ks, T, delay, hold=hold[i])
-        if spectral:
-            sr = max(sr, float(np.abs(np.linalg.eigvals(Psis)).max()))
+        if spectral:  # a report; eigvals refuses nan or inf (the margin is -inf then)
+            sr = max(sr, float(np.abs(np.linalg.eigvals(Psis)).max())
+                     if np.isfinite(Psis).all() else np.nan)
         extra = Ml = Mh = None
         if p.size > 1:
             extra = 0.5 * cX * _derivative_bound(As, Bs, Ks, T, delay,
@@ -308,9 +317,12 @@ def check(design, vessel, T: float, delay: float = 0.0, n_grid: int = GRID_POINT
             # else none (no delay, no hold states): the mixes are the grid's own matrices
         rho_max, j, cover_max = line_maxima(Xh @ Psis @ Xhi, Ml, Mh, extra,
                                             step=p.size if every_norm else COARSE_STEP)
-        if rho_max > rho_grid:
+        if rho_max > rho_grid or np.isnan(rho_max):
             rho_grid, worst = rho_max, float(p[j])
-        rho_bound = max(rho_bound, cover_max, rho_max)
+        if np.isfinite(rho_max) and cover_max < np.inf:
+            rho_bound = max(rho_bound, cover_max, rho_max)
+        else:  # a norm nan or inf (Python's max would drop a nan): not certified
+            rho_bound = np.inf
     return SampledCertificate(float(T), float(delay), 1.0 - rho_bound, rho_grid, rho_bound,
                               sr, worst, nh, X)
 
@@ -352,7 +364,7 @@ def t_max(design, vessel, delay: float = 0.0, delay_samples: float | None = None
     ``start`` [s]: where the velocity loop's search begins (a guess of ``T_max``, e.g. a
     related search's result; it changes the work, not the bracket, where the margin
     changes sign once on the ladder); without it, the ladder period below the loss of
-    stability of the centre matrix (:func:`centre_radius`, a necessary condition of
+    stability of the center matrix (:func:`center_radius`, a necessary condition of
     :func:`check`, cheap). The whole loop's search begins at the velocity loop's result.
     """
     if delay_samples is None and delay > 0:
@@ -362,8 +374,8 @@ def t_max(design, vessel, delay: float = 0.0, delay_samples: float | None = None
         return delay_samples * T if delay_samples is not None else delay
 
     mo = prepared if prepared is not None else models(design, vessel, n_grid)
-    if start is None:  # the ladder period below the centre matrix's loss of stability
-        start = first_failure(lambda T: 1.0 - centre_radius(mo, T, d_of(T)), T_lo, T_hi,
+    if start is None:  # the ladder period below the center matrix's loss of stability
+        start = first_failure(lambda T: 1.0 - center_radius(mo, T, d_of(T)), T_lo, T_hi,
                               rtol=1.0)
     vel = first_failure(lambda T: check(design, vessel, T, d_of(T), prepared=mo,
                                         spectral=False).margin, T_lo, T_hi, rtol, start)

@@ -26,9 +26,12 @@ def ladder_top(T_lo: float, T_hi: float) -> int:
 
 
 def ladder_index(T: float, T_lo: float, K: int) -> int:
-    """The ladder index ``k`` with ``T_lo 2^k <= T < T_lo 2^(k+1)``, clipped to ``[0, K]``."""
+    """The ladder index ``k`` with ``T_lo 2^k <= T < T_lo 2^(k+1)``, clipped to ``[0, K]``
+    (``T`` is clipped to ``[T_lo, T_lo 2^K]`` first: ``T / T_lo`` could overflow);
+    ``K // 2`` for a ``T`` that is not finite and positive."""
     if not (np.isfinite(T) and T > 0):
         return K // 2
+    T = min(max(T, T_lo), math.ldexp(T_lo, K))
     k = int(math.floor(math.log2(T / T_lo)))
     while k > 0 and math.ldexp(T_lo, k) > T:  # rounding of log2 at a ladder period
         k -= 1
@@ -52,8 +55,9 @@ def first_failure(margin, T_lo: float = 1e-3, T_hi: float = 1e3, rtol: float = 1
     on the ladder, as on every shipped config, the bracket is the one of a plain scan up
     from ``T_lo``, at ``log2(K)`` evaluations instead of ``k + 2``). The bracket is then
     narrowed by :func:`refine` to relative width ``rtol``; the returned period always
-    passed. 0.0 if ``T_lo`` fails (no pass on the ladder); ``T_K`` if every ladder
-    period passes. A non-finite margin (the centre matrix not Schur) counts as -1.
+    passed. 0.0 if no ladder period it visits passes (a failing ``T_lo`` alone does not
+    give 0.0: the search may find a pass above it); ``T_K`` if ``T_K`` passes. A
+    non-finite margin (the centre matrix not Schur) counts as -1.
     """
     def g(T):
         v = float(margin(T))

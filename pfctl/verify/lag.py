@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..design import lag, sampled
+from ..design import lag, sampled, scan
 from .checks import BOUNDED, FAIL, PASS, Check
 
 NAME = "thruster lag certificate"
@@ -78,12 +78,12 @@ def check_thruster_lag(spec, design, ves, law, path, sim: dict, sim_attrs: dict)
     X = a.get("lag_X") if float(a.get("lag_time_constant", -1.0)) == T else None
     r = lag.recheck(design, ves, T, law, path.k, X)
     lins = sampled.local_models(design, ves, law, path.k)
-    T_loc = sampled.first_failure(lambda t: -lag.local_abscissa(lins, t), lag.T_LO,
-                                      lag.T_HI, lag.RTOL)
+    T_loc = scan.first_failure(lambda t: -lag.local_abscissa(lins, t), lag.T_LO,
+                               lag.T_HI, lag.RTOL)
     T_vel = float(a.get("lag_T_max_velocity", np.nan))
     if not np.isfinite(T_vel):  # an older design.h5: the solver-free lower bound
         mo = lag.vertex_models(design, ves)
-        T_vel = sampled.first_failure(
+        T_vel = scan.first_failure(
             lambda t: lag.velocity_certificate(mo, t, solver=False)[0], lag.T_LO,
             lag.T_HI, lag.RTOL)
     T_max = min(T_vel, T_loc)
