@@ -23,10 +23,30 @@ def _short_mc(n: int, **verify):
     return st, scs, specs
 
 
+def _assert_same(a, b, where="checks"):
+    """``a == b`` for nested check dicts, numbers to 1e-12 relative, the rest exactly."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            _assert_same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert a == pytest.approx(b, rel=1e-12, abs=0.0, nan_ok=True), where
+    else:
+        assert a == b, where
+
+
 @pytest.mark.slow
 def test_row_checks_equal_a_full_verify_run():
     """The table's checks (design checks once per design, trajectory checks with the
-    coarsest verify grid) are exactly those of a full verify_run of each scenario."""
+    coarsest verify grid) are those of a full verify_run of each scenario: every text
+    equal, every number to 1e-12 relative. ``min lambda(Q(p))`` is attained at the ends
+    of ``p`` (``Q`` affine in ``p``, ``tasks._coarse``), which the coarse grid holds; where
+    it is nearly flat in ``p`` (paper_circle's design has the same decay at both
+    vertices) the full grid's interior points read it up to an ulp lower by rounding."""
     from pfctl.design.synthesis import synthesize
     from pfctl.simulate import simulate_many
     from pfctl.verify import overall, verify_run
@@ -40,10 +60,10 @@ def test_row_checks_equal_a_full_verify_run():
         names = {c.name for c in dchecks}
         combined = dchecks + [c for c in verify_run(tasks._coarse(s), d, tr.data, tr.attrs)
                               if c.name not in names]
-        assert [c.to_dict() for c in combined] == [c.to_dict() for c in full]
+        _assert_same([c.to_dict() for c in combined], [c.to_dict() for c in full])
         # what the task computes per scenario: the run's checks only (run_only)
         run_only = verify_run(tasks._coarse(s), d, tr.data, tr.attrs, run_only=True)
-        assert [c.to_dict() for c in dchecks + run_only] == [c.to_dict() for c in full]
+        _assert_same([c.to_dict() for c in dchecks + run_only], [c.to_dict() for c in full])
         assert row["verify_status"] == overall(full)
         perf = {c.name: c for c in full}["performance"].detail
         assert row["final_abs_y1"] == perf["final_abs_y1"]
@@ -54,9 +74,9 @@ def test_row_checks_equal_a_full_verify_run():
 
 @pytest.mark.slow
 def test_design_task_stores_the_envelope_search_with_the_same_envelope():
-    """design_task's design carries the envelope's level limits, as `pfctl design` writes
-    them (so a worker does not search the level again), and the envelope found from them
-    is the one the search gives without them."""
+    """design_task's design carries the envelope's level limits (so a worker does not
+    search the level again; ``pfctl design`` leaves the search to verify), and the
+    envelope found from them is the one the search gives without them."""
     from pfctl import envelope
     from pfctl.design.synthesis import synthesize
 

@@ -151,8 +151,9 @@ def _coarse(spec: Spec) -> Spec:
     """The spec with the cheapest verify grid: the trajectory checks only need the grid
     for ``min lambda(Q)`` and ``max |P F|`` over the parameter box, and ``F`` is affine
     in ``p`` (and in every ``q`` when none enters ``M``), so they are attained at the ends
-    of ``p``, which every grid holds. With ``q`` in ``M`` the interior ``q`` values
-    (``verify.q_points``) are kept."""
+    of ``p``, which every grid holds (in floating point a finer grid's interior may read
+    ``min lambda(Q)`` an ulp lower where it is flat in ``p``). With ``q`` in ``M`` the
+    interior ``q`` values (``verify.q_points``) are kept."""
     v = spec.verify.model_copy(update={"grid_points": 2, "samples": 10})
     return spec.model_copy(update={"verify": v})
 
