@@ -389,3 +389,43 @@ def test_design_solves_attribute_counts_the_solves(circle, monkeypatch):
     again = synthesize(spec)
     assert again.attrs["solves"] == n[0] == d.attrs["solves"] < OLD_SOLVES["standard"]
     assert again.attrs["alpha"] == d.attrs["alpha"]
+
+
+def _with_margin_fault(monkeypatch, at_call: int, value):
+    """``lmi_direct.c2_margin`` whose ``at_call``-th solve returns the margin ``value``."""
+    from dataclasses import replace
+
+    from pfctl.design import lmi_direct
+
+    real, n = lmi_direct.c2_margin, [0]
+
+    def faulty(*a, **k):
+        n[0] += 1
+        r = real(*a, **k)
+        return replace(r, s=value) if n[0] == at_call else r
+
+    monkeypatch.setattr(lmi_direct, "c2_margin", faulty)
+
+
+def test_a_nan_margin_is_a_failed_solve(circle, monkeypatch):
+    """A NaN margin (the second solve) is a failed solve: bisection takes over from the
+    bracket known so far and ends at the rate of the search without the fault, within the
+    tolerance (it was read as "C.2 fails there": certified, but 60 % low)."""
+    spec, d = circle
+    _with_margin_fault(monkeypatch, 2, float("nan"))
+    again = synthesize(spec)
+    assert abs(again.attrs["alpha"] - d.attrs["alpha"]) <= spec.design.bisection_tol
+    assert _tight(spec, again.attrs["alpha"])
+
+
+def test_a_fallback_bisection_reports_no_rate_above_the_upper_end(circle, monkeypatch):
+    """With ``max_decay_upper`` below the largest rate and a failed margin solve, the
+    fallback bisection raises its attempts to their certified rates; the rate reported is
+    ``max_decay_upper``, as without the failure (it was 0.0571 for an upper end of 0.05)."""
+    spec, _ = circle
+    low = spec.model_copy(update={"design": spec.design.model_copy(
+        update={"max_decay_upper": 0.05})})
+    plain = synthesize(low).attrs["alpha"]
+    _with_margin_fault(monkeypatch, 2, None)
+    faulty = synthesize(low).attrs["alpha"]
+    assert plain == faulty == 0.05

@@ -204,7 +204,9 @@ def _raise_to_certified(poly, a: C2Attempt, alpha: float, box_s) -> tuple[float,
 
 def _bisect(attempt, poly, box_s, f, lo, hi, best, tol) -> tuple[float, C2Attempt]:
     """Plain bisection of the certified decay rate in ``[lo, hi]`` (``lo`` certified by
-    ``best``), each certified attempt raised to its own certified rate."""
+    ``best``), each certified attempt raised to its own certified rate, but not above the
+    search's upper end ``hi`` (a rate certified above it certifies ``hi``)."""
+    top = hi
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
         a = attempt(mid, f)
@@ -212,7 +214,7 @@ def _bisect(attempt, poly, box_s, f, lo, hi, best, tol) -> tuple[float, C2Attemp
             lo, best = _raise_to_certified(poly, a, mid, box_s)
         else:
             hi = mid
-    return lo, best
+    return min(lo, top), best
 
 
 def _max_decay(attempt, margin_at, poly, box_s, f, upper, tol, margin,
@@ -234,7 +236,8 @@ def _max_decay(attempt, margin_at, poly, box_s, f, upper, tol, margin,
     Y, rechecked in SI by :func:`certify_c2`; the trial at ``a`` if that fails), and the
     certified attempt is raised to the rate its certificate has in SI
     (:func:`_raise_to_certified`): the result is certified and ``b``, at most half a
-    tolerance above it, is not. The slope only places trials; it certifies nothing. The
+    tolerance above it (three quarters when the search stopped on the bracket's width),
+    is not. The slope only places trials; it certifies nothing. The
     feasibility solve at decay 0 (the certificate of last resort, and the error when C.2
     fails there) is made only when it is needed: the margin at 0 below ``margin``, a
     failed margin solve, or no certified final attempt. When a margin solve fails or the
@@ -257,7 +260,7 @@ def _max_decay(attempt, margin_at, poly, box_s, f, upper, tol, margin,
         if b_fails and b - a <= 0.5 * tol:
             root = a
             break
-        r = None if dx is None or not dx < 0 else x - fx / dx
+        r = None if dx is None or not (dx < 0 and math.isfinite(dx)) else x - fx / dx
         if r is not None and fx < 0 and b - r <= 0.25 * tol and r > a:
             root = r  # x = b fails, and its Newton estimate is within a quarter tol
             break
@@ -370,7 +373,9 @@ def synthesize(spec: Spec) -> Design:
             r = lmi_direct.c2_margin(A_s, B_s, poly.p_index, alpha, box_s, f)
         solves += 1
         seconds += r.seconds
-        return None if r.s is None else (r.s, r.slope)
+        if r.s is None or not math.isfinite(r.s):  # a NaN margin is a failed solve
+            return None
+        return r.s, r.slope
 
     if d.objective == "max_decay":
         alpha, best = _max_decay(attempt, margin_at, poly, box_s, f, d.max_decay_upper,
