@@ -358,16 +358,21 @@ def test_newton_search_is_certified_tight_and_cheaper(circle, fraction):
         assert solves < OLD_SOLVES["standard"]
 
 
-@pytest.mark.parametrize("slope_scale", [None, 0.3, 4.0])
+@pytest.mark.parametrize("slope_scale", [None, 0.3, 2.0, 4.0, 10.0, 1e6])
 def test_newton_search_safeguards_give_the_same_rate(circle, slope_scale):
-    """A missing slope (bisection of the bracket), one too small (Newton overshoots the
-    bracket) or too large (short steps): the search still ends at a certified rate within
-    the tolerance of the one with the true slope, C.2 failing a tolerance above it."""
+    """A missing slope (secant steps), one too small (Newton overshoots the bracket) or
+    too large (short steps from below, each a fraction of the gap): the search still ends
+    at a certified rate within the tolerance of the one with the true slope, C.2 failing a
+    tolerance above it. A slope too steep or missing is replaced by the secant through the
+    previous solve (``_checked_slope``), so it costs no more solves than regula falsi did
+    (before: 19 / 36 / 57 / 57 solves for 2x / 4x / 10x / 1e6x, 19 without a slope)."""
     spec, d = circle
-    alpha, best, _ = _search(spec, slope_scale)
+    alpha, best, solves = _search(spec, slope_scale)
     assert best.certified
     assert abs(alpha - d.attrs["alpha"]) <= spec.design.bisection_tol
     assert _tight(spec, alpha)
+    if slope_scale is None or slope_scale > 1:
+        assert solves <= OLD_SOLVES["standard"]
 
 
 def test_design_solves_attribute_counts_the_solves(circle, monkeypatch):

@@ -255,12 +255,13 @@ def _max_decay(attempt, margin_at, poly, box_s, f, upper, tol, margin,
         return _bisect(attempt, poly, box_s, f, *at_zero_then(at_zero, upper), tol)
     a, b, b_fails = 0.0, upper, False  # s(a) >= margin; s(b) < margin once b_fails
     x, fx, dx = 0.0, m0[0] - margin, m0[1]
-    root = None
+    root, prev = None, None  # prev: the margin solve before (x, fx)
     for _ in range(MAX_BISECTIONS):  # Newton converges in far fewer; a hard stop
         if b_fails and b - a <= 0.5 * tol:
             root = a
             break
-        r = None if dx is None or not (dx < 0 and math.isfinite(dx)) else x - fx / dx
+        dx = _checked_slope(dx, x, fx, prev)
+        r = None if dx is None else x - fx / dx
         if r is not None and fx < 0 and b - r <= 0.25 * tol and r > a:
             root = r  # x = b fails, and its Newton estimate is within a quarter tol
             break
@@ -272,6 +273,7 @@ def _max_decay(attempt, margin_at, poly, box_s, f, upper, tol, margin,
         res = margin_at(c)
         if res is None:
             break
+        prev = (x, fx)
         x, fx, dx = c, res[0] - margin, res[1]
         if fx >= 0:
             if c >= upper:  # feasible at the upper end of the search
@@ -298,6 +300,30 @@ def _max_decay(attempt, margin_at, poly, box_s, f, upper, tol, margin,
     if hi - lo > tol:  # the margin path stopped short: bisect what is left
         return _bisect(attempt, poly, box_s, f, lo, hi, best, tol)
     return lo, best
+
+
+SLOPE_SECANT_RATIO = 1.5
+"""A margin slope steeper than this many times the secant through the previous margin
+solve is replaced by the secant (:func:`_checked_slope`)."""
+
+
+def _checked_slope(dx, x: float, fx: float, prev) -> float | None:
+    """The slope the Newton step uses at ``(x, fx)``: the solve's ``dx`` (negative and
+    finite, else None), or the secant through the previous solve ``prev`` when ``dx`` is
+    more than :data:`SLOPE_SECANT_RATIO` times steeper. On a smooth margin the two agree
+    to a few per cent near the root (1.06 at most on the shipped configs); a multiplier
+    slope much steeper (a kink of ``s(alpha)``, a degenerate dual) would make every step
+    from below cover a fraction of the gap (the review: 36 solves with 4x the slope)."""
+    if dx is None or not (dx < 0 and math.isfinite(dx)):
+        dx = None
+    if prev is None or prev[0] == x:
+        return dx
+    sec = (fx - prev[1]) / (x - prev[0])
+    if not (sec < 0 and math.isfinite(sec)):
+        return dx
+    if dx is None or dx < SLOPE_SECANT_RATIO * sec:
+        return sec
+    return dx
 
 
 def at_zero_then(at_zero, upper: float) -> tuple[float, float, C2Attempt]:
