@@ -186,7 +186,7 @@ class Program:
         with ``Z`` one symmetric matrix per LMI, in order (None without a solution)."""
         G, h, dims = self.cone()
         status, msg, res, secs = _solve_cone(c, G, h, dims, first)
-        x = None if res is None or res["x"] is None else np.array(res["x"], float).ravel()
+        x = _x(res)
         if x is None or res["z"] is None:
             return status, msg, x, None, secs
         return status, msg, x, _blocks(np.array(res["z"], float).ravel(), dims["s"]), secs
@@ -244,8 +244,12 @@ def solve_cone(c, G, h, dims, first: dict | None = None):
     """Solve ``min c^T x``, ``h - G x`` in the cone ``dims``: ``(status, message, x or
     None, seconds)``. ``first``: options of the first try (the tests make it crash)."""
     status, msg, res, secs = _solve_cone(c, G, h, dims, first)
-    x = None if res is None or res["x"] is None else np.array(res["x"], float).ravel()
-    return status, msg, x, secs
+    return status, msg, _x(res), secs
+
+
+def _x(res) -> np.ndarray | None:
+    """The primal solution of CVXOPT's answer ``res`` (None: no answer or no solution)."""
+    return None if res is None or res["x"] is None else np.array(res["x"], float).ravel()
 
 
 def _solve_cone(c, G, h, dims, first: dict | None = None):
