@@ -537,7 +537,7 @@ def _traj(n=5, **over):
     data = {k: np.zeros((n, 3)) if k in ("eta", "nu", "errors", "tau_cmd", "tau")
             else np.zeros((n, 2)) if k == "path_xy"
             else np.zeros((n, 6)) if k == "thrust"
-            else np.linspace(0.0, 1.0, n) for k in hdf5.SIM_DATASETS}
+            else np.linspace(0.0, 1.0, n) for k in hdf5.sim_datasets()}
     data["saturated"] = np.zeros(n, bool)
     data.update(over)
     attrs = {"status": "completed", "message": "reached t_final", "law": "feedforward",

@@ -45,24 +45,18 @@ DESIGN_DATASETS = ("M", "B_u", "B", "vertices", "D", "A", "W", "K", "P", "Kz", "
 DESIGN_CERTIFICATE = {"descriptor_X3": (2, 3, 3), "descriptor_X4": (2, 3, 3),
                       "descriptor_Lambda": (9, 3)}
 """Optional datasets of a descriptor-form design and their shapes."""
+
+
 def sim_datasets() -> tuple[str, ...]:
     """The datasets a ``sim.h5`` must hold: :data:`pfctl.trajectory.SIGNALS` but the five
     an older pfctl did not write and the current law's optional ones
     (:data:`pfctl.trajectory.CURRENT_SIGNALS`: ``q_hat``, ``Vc_hat``, ``Vc_used``, ``Vc``,
-    ``V_T``, ``V_T_dot``, written for ``feedforward_current`` runs only). Also the module
-    attribute ``SIM_DATASETS``, made on first use (``pfctl design`` reads no sim.h5 and
-    does not import pfctl.trajectory, ~2.5 ms)."""
+    ``V_T``, ``V_T_dot``, written for ``feedforward_current`` runs only). A function, so
+    that ``pfctl design``, which reads no sim.h5, does not import pfctl.trajectory."""
     from ..trajectory import CURRENT_SIGNALS, SIGNALS
 
     return tuple(k for k in SIGNALS
                  if k not in ("xc", "thrust_cmd", "phi", "z", "saturated", *CURRENT_SIGNALS))
-
-
-def __getattr__(name: str):
-    if name == "SIM_DATASETS":
-        value = globals()[name] = sim_datasets()
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def sha256_text(text: str) -> str:
