@@ -82,19 +82,16 @@ def _construct_float(loader, node):
     if len(text) > 400:
         raise SpecError("", f"line {node.start_mark.line + 1}: a number of {len(text)} "
                             "characters; expected a float literal")
-    if not text.replace("_", ""):  # !!float "", a bare !!float, !!float "_": PyYAML's
-        # constructor indexes the empty string (IndexError)
-        raise SpecError("", f"line {node.start_mark.line + 1}: {text[:40]!r} is not a YAML "
-                            "float")
     return yaml.SafeLoader.construct_yaml_float(loader, node)
 
 
 def _refusing(constructor, what: str, detail: bool = False):
     """``constructor`` with one refusal line where PyYAML's own raises a Python error
-    (``!!float x``: ValueError, ``!!bool x``: KeyError, ``!!timestamp soon``: AttributeError,
-    ``2001-02-30``: ValueError), which would otherwise be an internal error (exit 3) instead
-    of bad input. With ``detail`` the line gives the reason of a ValueError only (datetime's
-    "day is out of range for month"); other errors are PyYAML's internals, not a reason."""
+    (``!!float x``: ValueError, ``!!float ""`` or ``"_"``: IndexError, ``!!bool x``:
+    KeyError, ``!!timestamp soon``: AttributeError, ``2001-02-30``: ValueError), which
+    would otherwise be an internal error (exit 3) instead of bad input. With ``detail``
+    the line gives the reason of a ValueError only (datetime's "day is out of range for
+    month"); other errors are PyYAML's internals, not a reason."""
     def construct(loader, node):
         try:
             return constructor(loader, node)
