@@ -1,0 +1,160 @@
+"""One function call in a forked child while the caller computes something else.
+
+``fork_call(fn, *args, **kwargs)`` forks (Linux only) and runs ``fn`` in the child, which
+sends back ``pickle.dumps(("ok", value))`` or ``("err", exc)`` over a pipe and always ends
+with ``os._exit`` (never the parent's atexit handlers, ``finally`` blocks or buffered
+stdio). ``Pending.result()`` returns ``fn``'s value, re-raises its exception, and computes
+``fn`` in the parent when the child died without a result (killed, crashed, a value or
+exception that does not pickle): nothing is lost but time. Warnings the child emits are
+emitted again in the parent, so the caller's warning filters see them as if ``fn`` had run
+there. Where forking is not possible (another platform, ``fork`` refused) ``fn`` runs in
+the parent at ``result()``; :func:`deferred` does that on purpose.
+
+The child is a copy of the parent's memory: ``fn`` must be a pure function of its
+arguments and of state that exists before the fork (same code, same data: the same
+numbers, bit for bit, as pickle round-trips floats and arrays exactly). Use the returned
+:class:`Pending` as a context manager: leaving the block without ``result()`` (an
+exception, Ctrl-C) kills and reaps the child. No pfctl imports: mechanism only.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import signal
+import sys
+import traceback
+import warnings
+
+_UNSET = object()
+
+def can_fork() -> bool:
+    """Whether :func:`fork_call` forks here (Linux with ``os.fork``)."""
+    return sys.platform.startswith("linux") and hasattr(os, "fork")
+
+
+class ChildTraceback(Exception):
+    """The child's traceback, as the ``__cause__`` of its exception re-raised here (what
+    :mod:`concurrent.futures` does for a process pool)."""
+
+    def __str__(self) -> str:
+        return f"in the forked child:\n{self.args[0]}"
+
+
+class Pending:
+    """The result of one :func:`fork_call` (or :func:`deferred`) call."""
+
+    def __init__(self, fn, args, kwargs, pid: int | None = None, fd: int | None = None):
+        self._call = (fn, args, kwargs)
+        self.pid, self._fd = pid, fd
+        self.forked = pid is not None
+        """Whether ``fn`` was started in a child."""
+        self.fell_back = False
+        """Whether the child ended without a result and ``fn`` ran in the parent."""
+        self._value = _UNSET
+
+    def result(self):
+        """``fn``'s value (from the child, else computed here; remembered); its exception
+        re-raised."""
+        if self._value is _UNSET:
+            self._value = self._join()
+        return self._value
+
+    def _join(self):
+        fn, args, kwargs = self._call
+        if self.pid is None:
+            return fn(*args, **kwargs)
+        data = self._read()  # to EOF before waitpid: a large result fills the pipe
+        _, status = os.waitpid(self.pid, 0)
+        self.pid = None
+        try:
+            if os.waitstatus_to_exitcode(status) != 0:
+                raise EOFError("the child ended without a result")
+            tag, value, caught = pickle.loads(data)
+        except Exception:  # noqa: BLE001 - died, crashed or did not pickle: compute here
+            self.fell_back = True
+            return fn(*args, **kwargs)
+        for message, category, filename, lineno in caught:
+            warnings.warn_explicit(message, category, filename, lineno)
+        if tag == "err":
+            exc, text = value
+            raise exc from ChildTraceback(text)
+        return value
+
+    def cancel(self) -> None:
+        """Kill and reap the child if it has not been joined (idempotent)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+        if self.pid is not None:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:  # already ended (a zombie until reaped)
+                pass
+            os.waitpid(self.pid, 0)
+            self.pid = None
+
+    def __enter__(self) -> Pending:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.cancel()
+
+    def _read(self) -> bytes:
+        chunks = []
+        assert self._fd is not None
+        while chunk := os.read(self._fd, 1 << 16):
+            chunks.append(chunk)
+        os.close(self._fd)
+        self._fd = None
+        return b"".join(chunks)
+
+
+def deferred(fn, /, *args, **kwargs) -> Pending:
+    """A :class:`Pending` that computes ``fn`` in this process at ``result()``."""
+    return Pending(fn, args, kwargs)
+
+
+def fork_call(fn, /, *args, **kwargs) -> Pending:
+    """Start ``fn(*args, **kwargs)`` in a forked child (see the module docstring); where
+    that is not possible, as :func:`deferred`."""
+    if not can_fork():
+        return deferred(fn, *args, **kwargs)
+    for stream in (sys.stdout, sys.stderr):  # else buffered output is printed twice
+        if stream is not None:
+            stream.flush()
+    try:
+        r, w = os.pipe()
+    except OSError:
+        return deferred(fn, *args, **kwargs)
+    try:
+        pid = os.fork()
+    except OSError:  # e.g. EAGAIN at the process limit
+        os.close(r)
+        os.close(w)
+        return deferred(fn, *args, **kwargs)
+    if pid == 0:  # the child: never returns
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's
+            os.close(r)
+            _child(w, fn, args, kwargs)
+        finally:
+            os._exit(0)
+    os.close(w)
+    return Pending(fn, args, kwargs, pid, r)
+
+
+def _child(w: int, fn, args, kwargs) -> None:
+    with warnings.catch_warnings(record=True) as log:  # the filters stay the parent's
+        try:
+            out: tuple = ("ok", fn(*args, **kwargs))
+        except BaseException as exc:  # noqa: BLE001 - delivered to the parent
+            out = ("err", (exc, traceback.format_exc()))
+    caught = [(m.message, m.category, m.filename, m.lineno) for m in log]
+    try:
+        data = pickle.dumps((*out, caught), pickle.HIGHEST_PROTOCOL)
+    except BaseException:  # noqa: BLE001 - the parent computes it itself
+        os._exit(1)
+    view = memoryview(data)
+    while view:
+        view = view[os.write(w, view):]

@@ -1,0 +1,236 @@
+"""pfctl.forkjoin: one call in a forked child, joined (real processes, no mocks), and its
+use by ``synthesize(spec, concurrent=True)`` (the same design, bit for bit)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import warnings
+
+import numpy as np
+import pytest
+
+from pfctl import forkjoin
+from pfctl.errors import SpecError
+from pfctl.forkjoin import ChildTraceback, deferred, fork_call
+
+pytestmark = pytest.mark.skipif(not forkjoin.can_fork(), reason="fork_call forks on Linux")
+
+PARENT = os.getpid()
+
+
+def _reaped(pid: int) -> bool:
+    """No child ``pid`` left, not even a zombie."""
+    try:
+        return os.waitpid(pid, os.WNOHANG) == (0, 0) and not os.path.exists(f"/proc/{pid}")
+    except ChildProcessError:
+        return True
+
+
+def _in_child() -> bool:
+    return os.getpid() != PARENT
+
+
+def test_value_comes_back_from_the_child():
+    p = fork_call(lambda a, b=0: (os.getpid(), a + b), 2, b=3)
+    child = p.pid
+    assert p.forked and child is not None
+    assert p.result() == (child, 5) and not p.fell_back
+    assert p.result() == (child, 5)  # remembered, not computed again
+    assert p.pid is None and _reaped(child)
+
+
+def test_child_exception_is_raised_in_the_parent():
+    def fail():
+        raise ValueError(f"boom {os.getpid() != PARENT}")
+
+    p = fork_call(fail)
+    with pytest.raises(ValueError, match="^boom True$") as info:
+        p.result()
+    assert not p.fell_back
+    assert isinstance(info.value.__cause__, ChildTraceback)
+    assert "in fail" in str(info.value.__cause__)  # the child's own traceback
+
+
+@pytest.mark.parametrize("death", ["exit3", "sigkill"])
+def test_child_that_dies_falls_back_to_the_parent(death):
+    def fn():
+        if _in_child():
+            if death == "exit3":
+                os._exit(3)
+            os.kill(os.getpid(), signal.SIGKILL)
+        return ("parent", os.getpid())
+
+    p = fork_call(fn)
+    pid = p.pid
+    assert p.result() == ("parent", PARENT)
+    assert p.fell_back and _reaped(pid)
+
+
+def test_unpicklable_value_falls_back_to_the_parent():
+    p = fork_call(lambda: (lambda: "child") if _in_child() else "parent")
+    assert p.result() == "parent" and p.fell_back
+
+
+def test_exception_that_does_not_unpickle_is_raised_by_the_parent():
+    """SpecError's __init__ does not take its args back: the parent computes, and raises
+    the same error itself."""
+
+    def fn():
+        raise SpecError("design.mu", f"refused in child={_in_child()}")
+
+    p = fork_call(fn)
+    with pytest.raises(SpecError, match="refused in child=False"):
+        p.result()
+    assert p.fell_back
+
+
+def test_result_larger_than_the_pipe_buffer():
+    big = np.random.default_rng(0).standard_normal(300_000)  # 2.4 MB, the pipe holds 64 KiB
+    p = fork_call(lambda: (big * 2.0, b"x" * (3 << 20)))
+    arr, raw = p.result()
+    assert np.array_equal(arr, big * 2.0) and raw == b"x" * (3 << 20)
+    assert not p.fell_back
+
+
+def test_warnings_of_the_child_reach_the_parent():
+    def fn():
+        warnings.warn(f"from child={_in_child()}", RuntimeWarning, stacklevel=1)
+        return 1
+
+    with pytest.warns(RuntimeWarning, match="from child=True"):
+        assert fork_call(fn).result() == 1
+
+
+def test_child_ignores_sigint():
+    def fn():
+        os.kill(os.getpid(), signal.SIGINT)  # the whole foreground group gets a Ctrl-C
+        return os.getpid()
+
+    p = fork_call(fn)
+    try:
+        pid = p.result()
+    except KeyboardInterrupt:  # the child's handler raised it (delivered as its error)
+        pytest.fail("the child did not ignore SIGINT")
+    assert pid != PARENT and not p.fell_back
+
+
+@pytest.mark.parametrize("leave", [RuntimeError, KeyboardInterrupt])
+def test_leaving_without_result_kills_and_reaps_the_child(leave):
+    with pytest.raises(leave):
+        with fork_call(time.sleep, 60) as p:
+            pid = p.pid
+            raise leave("the parent's own part failed")
+    assert p.pid is None and _reaped(pid)
+    p.cancel()  # idempotent
+
+
+def test_cancel_after_result_is_harmless():
+    with fork_call(int, "7") as p:
+        assert p.result() == 7
+    assert p.result() == 7
+
+
+def test_deferred_computes_in_the_parent():
+    p = deferred(lambda k: (os.getpid(), k), k=4)
+    assert not p.forked and p.pid is None
+    assert p.result() == (PARENT, 4)
+
+
+def test_child_never_runs_the_parents_exit_paths(tmp_path):
+    """Buffered output printed once (flushed before the fork), the caller's ``finally``
+    and atexit handlers run once (the child ends with os._exit)."""
+    log = tmp_path / "atexit.log"
+    script = textwrap.dedent(f"""
+        import atexit, sys
+        from pfctl.forkjoin import fork_call
+        atexit.register(lambda: open({str(log)!r}, "a").write("atexit\\n"))
+        sys.stdout.write("before\\n")  # block-buffered: stdout is a pipe
+        def child():
+            print("child", flush=True)
+            return 7
+        try:
+            p = fork_call(child)
+            print(p.result())
+        finally:
+            print("finally")
+    """)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         check=True, timeout=60, env=env)
+    assert out.stdout.splitlines() == ["before", "child", "7", "finally"]
+    assert log.read_text() == "atexit\n"
+
+
+def test_fork_refused_computes_in_the_parent():
+    """At the process limit fork raises OSError (EAGAIN): computed in the parent."""
+    script = textwrap.dedent("""
+        import os, resource
+        from pfctl.forkjoin import fork_call
+        resource.setrlimit(resource.RLIMIT_NPROC, (0, 0))
+        try:
+            pid = os.fork()
+        except OSError:
+            p = fork_call(os.getpid)
+            print("refused", p.forked, p.result() == os.getpid())
+        else:
+            if pid == 0:
+                os._exit(0)
+            os.waitpid(pid, 0)
+            print("allowed")
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         check=True, timeout=60).stdout.split()
+    if out == ["allowed"]:
+        pytest.skip("the process limit is not enforced for this user (root)")
+    assert out == ["refused", "False", "True"]
+
+
+# --- synthesize(spec, concurrent=True): the design the serial path gives, bit for bit ----
+
+TIMINGS = {"solve_time"}
+"""Attributes that are wall times of the solves, different on every run."""
+
+
+def _assert_same_design(a, b):
+    assert list(a.attrs) == list(b.attrs)  # the same keys, in the same order
+    for k, v in a.attrs.items():
+        if k not in TIMINGS:
+            assert type(v) is type(b.attrs[k]) and np.array_equal(v, b.attrs[k]), k
+    for name in ("M", "B_u", "B", "vertices", "D", "A", "W", "K", "P", "Kz", "Kz_law",
+                 "M_vertices", "B_vertices"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert a.certificate.keys() == b.certificate.keys()
+    for k, v in a.certificate.items():
+        assert np.array_equal(v, b.certificate[k]), k
+
+
+@pytest.mark.parametrize("name", [
+    "paper_circle",  # thrusters, the whole loop's lag certificate
+    "current_circle",  # the current law: velocity-loop lag certificate only
+    pytest.param("uncertain_inertia", marks=pytest.mark.slow),  # descriptor form, ~2 s
+])
+def test_concurrent_synthesis_is_the_serial_one(name, config_design):
+    from pfctl.design.synthesis import synthesize
+
+    spec, serial = config_design(name)
+    assert any(k.startswith("lag_") for k in serial.attrs)  # the child had work to do
+    _assert_same_design(serial, synthesize(spec, concurrent=True))
+
+
+def test_design_jobs(monkeypatch):
+    from pfctl.errors import InputError
+    from pfctl.workflows import JOBS_ENV, design_jobs
+
+    monkeypatch.delenv(JOBS_ENV, raising=False)
+    assert design_jobs() == len(os.sched_getaffinity(0))
+    monkeypatch.setenv(JOBS_ENV, "1")
+    assert design_jobs() == 1
+    for bad in ("0", "two", "-2"):
+        monkeypatch.setenv(JOBS_ENV, bad)
+        with pytest.raises(InputError, match=f"PFCTL_JOBS='{bad}': expected a positive"):
+            design_jobs()
