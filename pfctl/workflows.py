@@ -8,6 +8,7 @@ summary mapping.
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
@@ -44,14 +45,15 @@ def run_design(config, out=None) -> dict:
     for it."""
     from .design.synthesis import synthesize
 
+    concurrent = design_jobs() >= 2
     spec, text = load_spec(config)
     out_dir = Path(out) if out else default_run_dir(config)
     _check_writable(out_dir)
-    d = synthesize(spec)
+    d = synthesize(spec, concurrent=concurrent)
     tuning = None
     if spec.design.envelope is not None:
         spec, text, tuning = _tune_for_envelope(d, spec, text, config)
-        d = synthesize(spec)  # C.1's constants depend on the picked gains
+        d = synthesize(spec, concurrent=concurrent)  # C.1's constants depend on the gains
     if tuning is not None:
         from dataclasses import replace
 
@@ -62,6 +64,31 @@ def run_design(config, out=None) -> dict:
     if tuning is not None:
         out["envelope_tuning"] = tuning
     return out
+
+
+JOBS_ENV = "PFCTL_JOBS"
+"""The most processes ``pfctl design`` computes in (1: one; unset: the cores it may run
+on). With two or more, the sampled-data and thruster-lag certificates run side by side
+(:func:`pfctl.design.synthesis.synthesize`, ``concurrent``)."""
+
+
+def design_jobs() -> int:
+    """:data:`JOBS_ENV` if set (a positive integer, else InputError), else the cores this
+    process may run on."""
+    value = os.environ.get(JOBS_ENV)
+    if value is not None and value.strip():
+        try:
+            jobs = int(value)
+        except ValueError:
+            jobs = 0
+        if jobs < 1:
+            raise InputError(f"environment variable {JOBS_ENV}={value!r}: expected a "
+                             "positive integer (1: design in one process)")
+        return jobs
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
 
 
 def _tune_for_envelope(d, spec, text: str, config):

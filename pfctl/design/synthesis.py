@@ -1,6 +1,8 @@
 """The design stage: C.2 gains, C.1 constants, C.3 ``Kz``, rechecked in SI.
 
 ``synthesize(spec) -> Design``. No file I/O; the workflow writes the result.
+``synthesize(spec, concurrent=True)`` computes the two certificates of the design that
+do not depend on each other (sampled data, thruster lag) in two processes.
 """
 
 from __future__ import annotations
@@ -365,8 +367,16 @@ def finite_law_gain(Kz_law: np.ndarray, mode: str) -> np.ndarray:
     return Kz_law
 
 
-def synthesize(spec: Spec) -> Design:
-    """Solve C.2 (objective per spec), compute C.1's constants and solve C.3."""
+def synthesize(spec: Spec, concurrent: bool = False) -> Design:
+    """Solve C.2 (objective per spec), compute C.1's constants and solve C.3; then the
+    sampled-data and thruster-lag certificates of the design.
+
+    ``concurrent``: compute the thruster-lag certificate in a forked child
+    (:func:`pfctl.forkjoin.fork_call`) while this process computes the sampled-data one
+    (two cores: ~0.05 s less wall time on paper_circle). Both are pure functions of the
+    frozen design, so the numbers are the same, bit for bit; the attributes are added in
+    the same order. Off by default (a sweep's workers are processes already); where
+    forking is not possible, serial."""
     d = spec.design
     check_termination(spec)
     model = build(spec)
@@ -459,8 +469,16 @@ def synthesize(spec: Spec) -> Design:
     design = Design(M=ves.M, B_u=ves.B_u, B=ves.B, vertices=poly.theta, D=poly.D, A=poly.A,
                     W=chk["W"], K=chk["K"], P=P, Kz=Kz, Kz_law=Kz_law, attrs=attrs,
                     M_vertices=poly.M, B_vertices=poly.B, certificate=certificate)
-    attrs.update(sampled_attrs(spec, design, ves, law, path))
-    attrs.update(lag_attrs(spec, design, ves, law, path))
+    if not concurrent:
+        attrs.update(sampled_attrs(spec, design, ves, law, path))
+        attrs.update(lag_attrs(spec, design, ves, law, path))
+        return design
+    from ..forkjoin import fork_call
+    from . import lag, sampled  # noqa: F401 - imported once, before the fork
+
+    with fork_call(lag_attrs, spec, design, ves, law, path) as lagged:
+        attrs.update(sampled_attrs(spec, design, ves, law, path))
+        attrs.update(lagged.result())
     return design
 
 
