@@ -8,7 +8,8 @@ stdio). ``Pending.result()`` returns ``fn``'s value, re-raises its exception, an
 exception that does not pickle): nothing is lost but time. Warnings the child emits are
 emitted again in the parent, so the caller's warning filters see them as if ``fn`` had run
 there. Where forking is not possible (another platform, ``fork`` refused) ``fn`` runs in
-the parent at ``result()``; :func:`deferred` does that on purpose.
+the parent at ``result()``, and so in a process that runs other threads; :func:`deferred`
+does that on purpose.
 
 The child is a copy of the parent's memory: ``fn`` must be a pure function of its
 arguments and of state that exists before the fork (same code, same data: the same
@@ -23,6 +24,7 @@ import os
 import pickle
 import signal
 import sys
+import threading
 import traceback
 import warnings
 
@@ -117,8 +119,10 @@ def deferred(fn, /, *args, **kwargs) -> Pending:
 
 def fork_call(fn, /, *args, **kwargs) -> Pending:
     """Start ``fn(*args, **kwargs)`` in a forked child (see the module docstring); where
-    that is not possible, as :func:`deferred`."""
-    if not can_fork():
+    that is not possible, as :func:`deferred`; also in a process with other threads (the
+    child would have only this one: a lock another thread holds would never be released
+    there; Python 3.12 warns of it)."""
+    if not can_fork() or threading.active_count() > 1:
         return deferred(fn, *args, **kwargs)
     for stream in (sys.stdout, sys.stderr):  # else buffered output is printed twice
         if stream is not None:

@@ -4,10 +4,12 @@ use by ``synthesize(spec, concurrent=True)`` (the same design, bit for bit)."""
 from __future__ import annotations
 
 import os
+import resource
 import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 import warnings
 
@@ -141,6 +143,33 @@ def test_deferred_computes_in_the_parent():
     assert p.result() == (PARENT, 4)
 
 
+def test_not_forked_beside_other_threads():
+    """A forked child would have only the calling thread (a lock held by another one never
+    released there): with another thread running, computed in the parent."""
+    release = threading.Event()
+    other = threading.Thread(target=release.wait, daemon=True)
+    other.start()
+    try:
+        p = fork_call(os.getpid)
+        assert not p.forked and p.result() == PARENT
+    finally:
+        release.set()
+        other.join()
+    assert fork_call(os.getpid).forked
+
+
+def test_bad_pfctl_jobs_is_one_line_exit_2(tmp_path, circle_config):
+    out = tmp_path / "run"
+    env = {**os.environ, "PFCTL_JOBS": "two"}
+    proc = subprocess.run([os.path.join(os.path.dirname(sys.executable), "pfctl"), "design",
+                           str(circle_config), "--out", str(out)], capture_output=True,
+                          text=True, env=env, timeout=120)
+    assert proc.returncode == 2 and not out.exists()
+    assert proc.stderr.splitlines() == ["pfctl: error: environment variable PFCTL_JOBS='two': "
+                                        "expected a positive integer (1: design in one "
+                                        "process)"]
+
+
 def test_child_never_runs_the_parents_exit_paths(tmp_path):
     """Buffered output printed once (flushed before the fork), the caller's ``finally``
     and atexit handlers run once (the child ends with os._exit)."""
@@ -219,7 +248,16 @@ def test_concurrent_synthesis_is_the_serial_one(name, config_design):
 
     spec, serial = config_design(name)
     assert any(k.startswith("lag_") for k in serial.attrs)  # the child had work to do
-    _assert_same_design(serial, synthesize(spec, concurrent=True))
+    single = threading.active_count() == 1  # else synthesize does not fork (test above)
+    before = _children_cpu()
+    concurrent = synthesize(spec, concurrent=True)
+    assert _children_cpu() > before or not single  # a child ran, and was reaped
+    _assert_same_design(serial, concurrent)
+
+
+def _children_cpu() -> float:
+    use = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return use.ru_utime + use.ru_stime
 
 
 def test_design_jobs(monkeypatch):
