@@ -93,13 +93,17 @@ def _completing() -> bool:
     return any(k.startswith("_") and k.endswith("_COMPLETE") for k in os.environ)
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None, fast_exit: bool = False) -> None:
     """Console-script entry point: exits with the command's code.
 
     BLAS runs single-threaded unless the environment says otherwise: pfctl's matrices are
     3x3 to a few dozen rows, where threads only contend, and starting OpenBLAS's thread
     pool is half of numpy's import time (~50 ms of ~110 ms on two cores). Set before numpy
     loads (every command imports it lazily).
+
+    ``fast_exit`` (the installed script, :func:`console`): a command run here (not typer's)
+    runs with the collector's thresholds :data:`GC_THRESHOLD` and ends by
+    :func:`_exit_now`, without the interpreter's teardown.
     """
     from .commands import BLAS_THREAD_VARIABLES
 
@@ -111,6 +115,25 @@ def main(argv: list[str] | None = None) -> None:
 
         app(args=argv)
         return
+    if fast_exit:
+        import gc
+
+        gc.set_threshold(*GC_THRESHOLD)
+    code = _run_line(line)
+    if fast_exit:
+        _exit_now(code)
+    sys.exit(code)
+
+
+def console() -> None:
+    """The installed ``pfctl`` script (and ``python -m pfctl``): :func:`main` with
+    ``fast_exit``. Tests and library callers use :func:`main`, which always raises
+    SystemExit."""
+    main(fast_exit=True)
+
+
+def _run_line(line: tuple[str, dict, dict]) -> int:
+    """Run a command line :func:`parse` accepted; its exit code, typer's for the same."""
     from . import commands
 
     name, params, flags = line
@@ -118,17 +141,45 @@ def main(argv: list[str] | None = None) -> None:
     try:
         getattr(commands, name)(**params)
     except commands.Exit as exc:
-        sys.exit(exc.exit_code)
+        return exc.exit_code
     except KeyboardInterrupt:  # outside the workflow (typer: exit 130)
-        sys.exit(130)
+        return 130
     except EOFError:  # typer: an empty line on stderr and "Aborted!", exit 1
         commands.echo("", err=True)
         commands.echo("Aborted!", err=True)
-        sys.exit(1)
+        return 1
     except BrokenPipeError:  # typer: quietly exit 1 when stdout is closed early
         _pacify()
-        sys.exit(1)
-    sys.exit(0)
+        return 1
+    return 0
+
+
+GC_THRESHOLD = (200_000, 30, 30)
+"""The cyclic collector's thresholds for a command run here (mypy's own, for the same
+reason): a command allocates many long-lived objects (the imports', the spec's schema) and
+little cyclic garbage, and the default ``(700, 10, 10)`` spent ~10 ms of ``pfctl design``
+traversing them again and again."""
+
+
+def _exit_now(code: int) -> None:
+    """End the process with ``code`` without the interpreter's teardown: its final
+    collection and the clean-up of every module (numpy, h5py, cvxopt, pydantic) were ~35
+    ms of ``pfctl design`` (mypy ends the same way). Nothing is lost: every output is
+    written atomically and closed before the command returns, no other thread runs, and
+    the standard streams are flushed here. The normal exit (:func:`sys.exit`) when
+    another thread is alive, when a flush fails (a closed pipe: as before), or when
+    ``PFCTL_FAST_EXIT=0`` (coverage, a profiler, atexit hooks of one's own)."""
+    threading = sys.modules.get("threading")
+    if os.environ.get("PFCTL_FAST_EXIT", "1") == "0" or (
+            threading is not None and threading.active_count() > 1):
+        sys.exit(code)
+    try:
+        for stream in (sys.stdout, sys.stderr):
+            if stream is not None:
+                stream.flush()
+    except (OSError, ValueError):
+        sys.exit(code)
+    os._exit(code)
 
 
 def _pacify() -> None:
@@ -141,4 +192,4 @@ def _pacify() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    console()

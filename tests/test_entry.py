@@ -3,7 +3,9 @@ meaning typer gives them, and leaves every other line to typer."""
 
 from __future__ import annotations
 
+import gc
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -197,3 +199,51 @@ def test_unreadable_existing_path_left_to_typer(tmp_path, monkeypatch):
     assert entry.parse(["simulate", str(run)]) is None
     assert entry.parse(["verify", "--junit", str(run)]) is None
     assert entry.parse(["simulate", str(tmp_path / "absent")]) is not None
+
+
+_HOOKED = ("import atexit, gc, sys, threading, time\n"
+           "atexit.register(lambda: print('teardown', gc.get_threshold(), file=sys.stderr))\n"
+           "if sys.argv[1] == 'thread':\n"
+           "    threading.Thread(target=time.sleep, args=(0.5,)).start()\n"
+           "sys.argv = ['pfctl', *sys.argv[2:]]\n"
+           "from pfctl.entry import {fn}\n{fn}()\n")
+
+
+def _hooked(fn, mode, argv, cwd, env=None):
+    """``pfctl argv`` through ``pfctl.entry.<fn>`` in a fresh interpreter whose atexit
+    hook prints ``teardown`` and the collector's thresholds when the teardown runs."""
+    return subprocess.run([sys.executable, "-c", _HOOKED.format(fn=fn), mode, *argv],
+                          cwd=cwd, capture_output=True, text=True, timeout=600,
+                          env={**os.environ, **(env or {})})
+
+
+def test_console_ends_without_teardown_and_loses_nothing(circle_design, copy_run,
+                                                         tmp_path):
+    """The installed script (:func:`entry.console`) ends a command run here by os._exit:
+    the same exit code and the whole of stdout and stderr through pipes, with no teardown
+    (the atexit hook does not run); the teardown runs with ``PFCTL_FAST_EXIT=0``, with a
+    second thread alive, and always under :func:`entry.main`. The collector's thresholds
+    are :data:`entry.GC_THRESHOLD` under ``console`` only."""
+    run = copy_run(circle_design)
+    line = ["simulate", str(run), "--no-plot", "--json"]
+    fast = _hooked("console", "-", line, tmp_path)
+    assert fast.returncode == 0, fast.stderr
+    assert "teardown" not in fast.stderr
+    summary = json.loads(fast.stdout)  # complete: flushed before the exit
+    assert summary["run"] and (run / "sim.h5").is_file()
+    for fn, mode, env in (("console", "-", {"PFCTL_FAST_EXIT": "0"}),
+                          ("console", "thread", None), ("main", "-", None)):
+        slow = _hooked(fn, mode, line, tmp_path, env)
+        assert slow.returncode == 0, slow.stderr
+        assert json.loads(slow.stdout).keys() == summary.keys()
+        want = str(entry.GC_THRESHOLD if fn == "console" else gc.get_threshold())
+        assert slow.stderr.strip().splitlines()[-1] == f"teardown {want}", (fn, mode)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(CIRCLE.read_text().replace("radius: 300.0", "radius: -300.0", 1))
+    out = {fn: _hooked(fn, "-", ["design", str(bad), "--out", str(tmp_path / "o")],
+                       tmp_path) for fn in ("console", "main")}
+    assert out["console"].returncode == out["main"].returncode == 2
+    assert out["console"].stdout == out["main"].stdout == ""
+    assert out["console"].stderr.count("\n") == 1  # the one error line, and no teardown
+    assert out["main"].stderr.startswith(out["console"].stderr)
+    assert not (tmp_path / "o").exists()

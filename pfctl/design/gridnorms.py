@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .polytope import distinct
+
 COARSE_STEP = 25
 """Every how many rows the norm is computed exactly before the others are bounded."""
 SLACK = 1e-9
@@ -58,7 +60,7 @@ class LazyNorms:
         n = M.shape[0]
         self.val = np.full(n, np.nan)
         self.done = np.zeros(n, bool)
-        coarse = np.unique(np.r_[np.arange(0, n, step), n - 1])
+        coarse = distinct(np.r_[np.arange(0, n, step), n - 1], int)
         self.fill(coarse)
         pos = np.searchsorted(coarse, np.arange(n))  # coarse[pos] >= j
         right = coarse[np.minimum(pos, coarse.size - 1)]
@@ -70,7 +72,7 @@ class LazyNorms:
     def fill(self, idx) -> np.ndarray:
         """The exact norms of rows ``idx`` (computed once)."""
         idx = np.asarray(idx, int)
-        need = np.unique(idx[~self.done[idx]])
+        need = distinct(idx[~self.done[idx]], int)
         if need.size:
             self.val[need] = norm2(self.M[need])
             self.done[need] = True
@@ -126,7 +128,7 @@ def line_maxima(Ms: np.ndarray, Ml: np.ndarray | None, Mh: np.ndarray | None,
     if L is not None and H is not None:
         u_lo, u_hi = np.maximum(u_lo, L.up), np.maximum(u_hi, H.up)
     up = 0.5 * (u_lo + u_hi) + extra
-    first = np.unique(np.r_[np.arange(0, n - 1, step), np.argmax(up)])
+    first = distinct(np.r_[np.arange(0, n - 1, step), np.argmax(up)], int)
     cmax = float(cover(first).max())
     keep = _keep(up, cmax)
     if keep.size:

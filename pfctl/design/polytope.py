@@ -68,10 +68,10 @@ def polytope(vessel: Vessel, p_min: float, p_max: float) -> Polytope:
                     descriptor=vessel.inertia_uncertain)
 
 
-def distinct(values) -> np.ndarray:
-    """``np.unique`` of a 1-d float array (sorted distinct values, the same numbers)
-    without its ``numpy.ma`` import (~8 ms of ``pfctl design``)."""
-    v = np.sort(np.asarray(values, float).ravel())
+def distinct(values, dtype=float) -> np.ndarray:
+    """``np.unique`` of a 1-d array of ``dtype`` (sorted distinct values, the same numbers)
+    without its ``numpy.ma`` import (~7 ms of ``pfctl design``)."""
+    v = np.sort(np.asarray(values, dtype).ravel())
     return v[np.concatenate(([True], v[1:] != v[:-1]))] if v.size else v
 
 

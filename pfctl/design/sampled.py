@@ -141,7 +141,9 @@ def _lines(design, vessel, n_grid: int):
     """Parameter lines: for each ``q`` corner the rows ``[p, q]`` on an even ``p`` grid."""
     vert = np.asarray(design.vertices, float)
     p_min, p_max = design.p_range
-    qs = np.unique(vert[:, 1:], axis=0) if vert.shape[1] > 1 else np.zeros((1, 0))
+    # the distinct q corners in lexicographic order (np.unique(axis=0) without numpy.ma)
+    qs = np.array(sorted(set(map(tuple, vert[:, 1:].tolist())))) if vert.shape[1] > 1 \
+        else np.zeros((1, 0))
     p = np.linspace(p_min, p_max, n_grid)
     return p, [np.column_stack([p, np.broadcast_to(q, (n_grid, q.size))]) for q in qs]
 
