@@ -35,6 +35,18 @@ def can_fork() -> bool:
     return sys.platform.startswith("linux") and hasattr(os, "fork")
 
 
+def spare_cpu(cpus: int) -> bool:
+    """Whether one of ``cpus`` CPUs is idle now: fewer runnable tasks than ``cpus`` in
+    ``/proc/loadavg`` (its fourth field, this process included; True where it cannot be
+    read). A child beside a busy machine only time-shares a core with its parent, at the
+    fork's cost (~15 ms CPU on ``pfctl design``)."""
+    try:
+        with open("/proc/loadavg", encoding="ascii") as f:
+            return int(f.read().split()[3].split("/")[0]) < cpus
+    except (OSError, ValueError, IndexError):
+        return True
+
+
 class ChildTraceback(Exception):
     """The child's traceback, as the ``__cause__`` of its exception re-raised here (what
     :mod:`concurrent.futures` does for a process pool)."""

@@ -45,7 +45,7 @@ def run_design(config, out=None) -> dict:
     for it."""
     from .design.synthesis import synthesize
 
-    concurrent = design_jobs() >= 2
+    concurrent = design_concurrently()
     spec, text = load_spec(config)
     out_dir = Path(out) if out else default_run_dir(config)
     _check_writable(out_dir)
@@ -67,24 +67,40 @@ def run_design(config, out=None) -> dict:
 
 
 JOBS_ENV = "PFCTL_JOBS"
-"""The most processes ``pfctl design`` computes in (1: one; unset: the cores it may run
-on). With two or more, the sampled-data and thruster-lag certificates run side by side
+"""The most processes ``pfctl design`` computes in (1: one). With two or more, the
+sampled-data and thruster-lag certificates run side by side
 (:func:`pfctl.design.synthesis.synthesize`, ``concurrent``)."""
 
 
-def design_jobs() -> int:
-    """:data:`JOBS_ENV` if set (a positive integer, else InputError), else the cores this
-    process may run on."""
+def design_concurrently() -> bool:
+    """Whether ``pfctl design`` computes its two certificates side by side: where
+    :data:`JOBS_ENV` says 2 or more, or, unset, where this process may run on two or more
+    cores and one of them is idle now (:func:`pfctl.forkjoin.spare_cpu`)."""
+    from .forkjoin import spare_cpu
+
+    jobs = design_jobs()
+    if jobs is not None:
+        return jobs >= 2
+    cores = _cores()
+    return cores >= 2 and spare_cpu(cores)
+
+
+def design_jobs() -> int | None:
+    """:data:`JOBS_ENV` (a positive integer, else InputError); None if unset."""
     value = os.environ.get(JOBS_ENV)
-    if value is not None and value.strip():
-        try:
-            jobs = int(value)
-        except ValueError:
-            jobs = 0
-        if jobs < 1:
-            raise InputError(f"environment variable {JOBS_ENV}={value!r}: expected a "
-                             "positive integer (1: design in one process)")
-        return jobs
+    if value is None or not value.strip():
+        return None
+    try:
+        jobs = int(value)
+    except ValueError:
+        jobs = 0
+    if jobs < 1:
+        raise InputError(f"environment variable {JOBS_ENV}={value!r}: expected a positive "
+                         "integer (1: design in one process)")
+    return jobs
+
+
+def _cores() -> int:
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux

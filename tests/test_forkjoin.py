@@ -260,14 +260,22 @@ def _children_cpu() -> float:
     return use.ru_utime + use.ru_stime
 
 
+def test_spare_cpu_counts_this_process():
+    assert not forkjoin.spare_cpu(1)  # this process is running: no idle CPU of one
+    assert forkjoin.spare_cpu(10**6)
+
+
 def test_design_jobs(monkeypatch):
     from pfctl.errors import InputError
-    from pfctl.workflows import JOBS_ENV, design_jobs
+    from pfctl.workflows import JOBS_ENV, design_concurrently, design_jobs
 
     monkeypatch.delenv(JOBS_ENV, raising=False)
-    assert design_jobs() == len(os.sched_getaffinity(0))
+    assert design_jobs() is None
+    assert isinstance(design_concurrently(), bool)  # cores and an idle one decide
     monkeypatch.setenv(JOBS_ENV, "1")
-    assert design_jobs() == 1
+    assert design_jobs() == 1 and not design_concurrently()
+    monkeypatch.setenv(JOBS_ENV, "2")
+    assert design_jobs() == 2 and design_concurrently()  # asked for: whatever the load
     for bad in ("0", "two", "-2"):
         monkeypatch.setenv(JOBS_ENV, bad)
         with pytest.raises(InputError, match=f"PFCTL_JOBS='{bad}': expected a positive"):
