@@ -7,9 +7,9 @@ stdio). ``Pending.result()`` returns ``fn``'s value, re-raises its exception, an
 ``fn`` in the parent when the child died without a result (killed, crashed, a value or
 exception that does not pickle): nothing is lost but time. Warnings the child emits are
 emitted again in the parent, so the caller's warning filters see them as if ``fn`` had run
-there. Where forking is not possible (another platform, ``fork`` refused) ``fn`` runs in
-the parent at ``result()``, and so in a process that runs other threads; :func:`deferred`
-does that on purpose.
+there. Where forking is not possible (another platform, ``fork`` refused) or not safe
+(other threads run) ``fn`` runs in the parent at ``result()``; :func:`deferred` does that
+on purpose.
 
 The child is a copy of the parent's memory: ``fn`` must be a pure function of its
 arguments and of state that exists before the fork (same code, same data: the same
@@ -29,6 +29,7 @@ import traceback
 import warnings
 
 _UNSET = object()
+
 
 def can_fork() -> bool:
     """Whether :func:`fork_call` forks here (Linux with ``os.fork``)."""

@@ -373,7 +373,7 @@ def synthesize(spec: Spec, concurrent: bool = False) -> Design:
 
     ``concurrent``: compute the thruster-lag certificate in a forked child
     (:func:`pfctl.forkjoin.fork_call`) while this process computes the sampled-data one
-    (two cores: ~0.05 s less wall time on paper_circle). Both are pure functions of the
+    (two idle cores: ~0.04 s less wall time on paper_circle). Both are pure functions of the
     frozen design, so the numbers are the same, bit for bit; the attributes are added in
     the same order. Off by default (a sweep's workers are processes already); where
     forking is not possible, serial."""
