@@ -94,16 +94,18 @@ def _completing() -> bool:
 
 
 def main(argv: list[str] | None = None, fast_exit: bool = False) -> None:
-    """Console-script entry point: exits with the command's code.
+    """Run ``pfctl argv`` (``sys.argv[1:]`` when None); exits with the command's code
+    (SystemExit; the installed script is :func:`console`).
 
     BLAS runs single-threaded unless the environment says otherwise: pfctl's matrices are
     3x3 to a few dozen rows, where threads only contend, and starting OpenBLAS's thread
     pool is half of numpy's import time (~50 ms of ~110 ms on two cores). Set before numpy
     loads (every command imports it lazily).
 
-    ``fast_exit`` (the installed script, :func:`console`): a command run here (not typer's)
-    runs with the collector's thresholds :data:`GC_THRESHOLD` and ends by
-    :func:`_exit_now`, without the interpreter's teardown.
+    ``fast_exit`` (the installed script, :func:`console`): a command line run here (one
+    :func:`parse` accepts; typer's lines are untouched) runs with the collector's
+    thresholds :data:`GC_THRESHOLD` and ends by :func:`_exit_now`, without the
+    interpreter's teardown.
     """
     from .commands import BLAS_THREAD_VARIABLES
 
@@ -161,18 +163,30 @@ little cyclic garbage, and the default ``(700, 10, 10)`` spent ~10 ms of ``pfctl
 traversing them again and again."""
 
 
+FAST_EXIT_OFF = ("0", "false", "no", "off")
+"""Values of ``PFCTL_FAST_EXIT`` (any case) that keep the interpreter's normal exit."""
+
+
 def _exit_now(code: int) -> None:
     """End the process with ``code`` without the interpreter's teardown: its final
     collection and the clean-up of every module (numpy, h5py, cvxopt, pydantic) were ~35
-    ms of ``pfctl design`` (mypy ends the same way). Nothing is lost: every output is
-    written atomically and closed before the command returns, no other thread runs, and
-    the standard streams are flushed here. The normal exit (:func:`sys.exit`) when
-    another thread is alive, when a flush fails (a closed pipe: as before), or when
-    ``PFCTL_FAST_EXIT=0`` (coverage, a profiler, atexit hooks of one's own)."""
+    to 60 ms of ``pfctl design`` (mypy ends the same way). Nothing of Python's is lost:
+    every output is written atomically and closed before the command returns, no other
+    thread runs, the atexit callbacks run (logging's, h5py's, matplotlib's; a coverage
+    hook's), and the standard streams are flushed here. (What a C library may have left
+    in its own stdio buffer is not flushed; nothing on these paths writes to C stdout.)
+    The normal exit (:func:`sys.exit`) when another thread is alive, under a profiler or
+    a tracer (cProfile writes its output after the program returns), when a flush fails
+    (a closed pipe: as before), or when ``PFCTL_FAST_EXIT`` is one of
+    :data:`FAST_EXIT_OFF`."""
     threading = sys.modules.get("threading")
-    if os.environ.get("PFCTL_FAST_EXIT", "1") == "0" or (
-            threading is not None and threading.active_count() > 1):
+    if (os.environ.get("PFCTL_FAST_EXIT", "").strip().lower() in FAST_EXIT_OFF
+            or sys.getprofile() is not None or sys.gettrace() is not None
+            or (threading is not None and threading.active_count() > 1)):
         sys.exit(code)
+    import atexit
+
+    atexit._run_exitfuncs()
     try:
         for stream in (sys.stdout, sys.stderr):
             if stream is not None:

@@ -202,48 +202,68 @@ def test_unreadable_existing_path_left_to_typer(tmp_path, monkeypatch):
 
 
 _HOOKED = ("import atexit, gc, sys, threading, time\n"
-           "atexit.register(lambda: print('teardown', gc.get_threshold(), file=sys.stderr))\n"
+           "class Teardown:\n"
+           "    def __del__(self):\n"
+           "        print('teardown', gc.get_threshold(), file=sys.stderr)\n"
+           "t = Teardown()\n"
+           "atexit.register(lambda: sys.stderr.write('atexit '))\n"
            "if sys.argv[1] == 'thread':\n"
-           "    threading.Thread(target=time.sleep, args=(0.5,)).start()\n"
+           "    threading.Thread(target=time.sleep, args=(600,), daemon=True).start()\n"
+           "sys.stderr.write('pending ')\n"
            "sys.argv = ['pfctl', *sys.argv[2:]]\n"
            "from pfctl.entry import {fn}\n{fn}()\n")
 
 
 def _hooked(fn, mode, argv, cwd, env=None):
-    """``pfctl argv`` through ``pfctl.entry.<fn>`` in a fresh interpreter whose atexit
-    hook prints ``teardown`` and the collector's thresholds when the teardown runs."""
+    """``pfctl argv`` through ``pfctl.entry.<fn>`` in a fresh interpreter with
+    block-buffered streams, which writes ``pending`` (unterminated) to stderr first, has
+    an atexit hook that writes ``atexit``, and an object of ``__main__`` that prints
+    ``teardown`` and the collector's thresholds when the teardown deletes it."""
+    env = {**{k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"},
+           **(env or {})}
     return subprocess.run([sys.executable, "-c", _HOOKED.format(fn=fn), mode, *argv],
-                          cwd=cwd, capture_output=True, text=True, timeout=600,
-                          env={**os.environ, **(env or {})})
+                          cwd=cwd, capture_output=True, text=True, timeout=600, env=env)
 
 
 def test_console_ends_without_teardown_and_loses_nothing(circle_design, copy_run,
                                                          tmp_path):
     """The installed script (:func:`entry.console`) ends a command run here by os._exit:
-    the same exit code and the whole of stdout and stderr through pipes, with no teardown
-    (the atexit hook does not run); the teardown runs with ``PFCTL_FAST_EXIT=0``, with a
-    second thread alive, and always under :func:`entry.main`. The collector's thresholds
-    are :data:`entry.GC_THRESHOLD` under ``console`` only."""
+    the same exit code, the whole of stdout and stderr through pipes (flushed, though
+    block-buffered), the atexit callbacks run, and no teardown; the teardown runs with
+    ``PFCTL_FAST_EXIT=0`` (or ``off``), with a second thread alive, under a profiler, and
+    always under :func:`entry.main`. The collector's thresholds are
+    :data:`entry.GC_THRESHOLD` under ``console`` only."""
     run = copy_run(circle_design)
     line = ["simulate", str(run), "--no-plot", "--json"]
     fast = _hooked("console", "-", line, tmp_path)
     assert fast.returncode == 0, fast.stderr
-    assert "teardown" not in fast.stderr
-    summary = json.loads(fast.stdout)  # complete: flushed before the exit
+    assert fast.stderr == "pending atexit "
+    summary = json.loads(fast.stdout)
     assert summary["run"] and (run / "sim.h5").is_file()
-    for fn, mode, env in (("console", "-", {"PFCTL_FAST_EXIT": "0"}),
-                          ("console", "thread", None), ("main", "-", None)):
+    default = str(gc.get_threshold())
+    for fn, mode, env, want in (
+            ("console", "-", {"PFCTL_FAST_EXIT": "0"}, str(entry.GC_THRESHOLD)),
+            ("console", "-", {"PFCTL_FAST_EXIT": "Off"}, str(entry.GC_THRESHOLD)),
+            ("console", "thread", None, str(entry.GC_THRESHOLD)),
+            ("main", "-", None, default)):
         slow = _hooked(fn, mode, line, tmp_path, env)
         assert slow.returncode == 0, slow.stderr
         assert json.loads(slow.stdout).keys() == summary.keys()
-        want = str(entry.GC_THRESHOLD if fn == "console" else gc.get_threshold())
-        assert slow.stderr.strip().splitlines()[-1] == f"teardown {want}", (fn, mode)
+        assert slow.stderr == f"pending atexit teardown {want}\n", (fn, mode, env)
+    prof = subprocess.run([sys.executable, "-c", "import cProfile, sys\n"
+                           "sys.argv = ['pfctl', *sys.argv[1:]]\n"
+                           "from pfctl.entry import console\n"
+                           "cProfile.run('console()', sys.argv[-1] + '.prof')\n", *line],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert prof.returncode == 0, prof.stderr
+    assert (tmp_path / f"{line[-1]}.prof").is_file()  # the profiler's output is written
     bad = tmp_path / "bad.yaml"
     bad.write_text(CIRCLE.read_text().replace("radius: 300.0", "radius: -300.0", 1))
     out = {fn: _hooked(fn, "-", ["design", str(bad), "--out", str(tmp_path / "o")],
                        tmp_path) for fn in ("console", "main")}
     assert out["console"].returncode == out["main"].returncode == 2
     assert out["console"].stdout == out["main"].stdout == ""
-    assert out["console"].stderr.count("\n") == 1  # the one error line, and no teardown
+    assert out["console"].stderr.startswith("pending pfctl: error: ")
+    assert out["console"].stderr.endswith("\natexit ")  # the one line, and no teardown
     assert out["main"].stderr.startswith(out["console"].stderr)
     assert not (tmp_path / "o").exists()
