@@ -46,7 +46,7 @@ def run_design(config, out=None) -> dict:
     from .design.synthesis import synthesize
 
     concurrent = design_concurrently()
-    spec, text = load_spec(config)
+    spec, text = load_spec_beside_imports(config) if concurrent else load_spec(config)
     out_dir = Path(out) if out else default_run_dir(config)
     _check_writable(out_dir)
     d = synthesize(spec, concurrent=concurrent)
@@ -64,6 +64,35 @@ def run_design(config, out=None) -> dict:
     if tuning is not None:
         out["envelope_tuning"] = tuning
     return out
+
+
+DESIGN_IMPORTS = ("cvxopt.solvers", "cvxopt.misc", "cvxopt.cholmod", "h5py",
+                  "pfctl.design.lag", "pfctl.design.sampled", "pfctl.spec", "pfctl.specstore")
+"""What ``pfctl design`` imports after the spec is validated (the solver, with what its
+first solve imports, the certificates' modules, the HDF5 writer) and what unpickles the
+validated spec: imported by :func:`load_spec_beside_imports` while the spec is
+validated. A speed hint only: a module left out is imported when first used."""
+
+
+def load_spec_beside_imports(config):
+    """:func:`load_spec` in a forked child (:func:`pfctl.forkjoin.fork_call`: YAML,
+    pydantic's schema and the validation, ~0.1 s of ``pfctl design``) while this process
+    imports :data:`DESIGN_IMPORTS` and reads the code's fingerprint
+    (:func:`pfctl.specstore.fingerprint`, for design.h5's stored spec); the validated
+    spec comes back pickled (its fields, and the fields set, exactly). A bad spec's error is
+    re-raised here as the child raised it (or, where it does not pickle, the spec is
+    validated here again: the same error)."""
+    import importlib
+
+    from .forkjoin import fork_call
+
+    with fork_call(load_spec, config) as pending:
+        for name in DESIGN_IMPORTS:
+            importlib.import_module(name)
+        from . import specstore
+
+        specstore.fingerprint()
+        return pending.result()
 
 
 JOBS_ENV = "PFCTL_JOBS"

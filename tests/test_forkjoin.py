@@ -280,3 +280,64 @@ def test_design_jobs(monkeypatch):
         monkeypatch.setenv(JOBS_ENV, bad)
         with pytest.raises(InputError, match=f"PFCTL_JOBS='{bad}': expected a positive"):
             design_jobs()
+
+
+# --- the spec validated in a child while pfctl design imports its numerics ---------------
+
+def test_spec_validated_beside_imports_is_the_spec(tmp_path, circle_config):
+    """:func:`pfctl.workflows.load_spec_beside_imports`: the validated spec and text of
+    :func:`load_spec` (every field and the fields set: the stored form design.h5 keeps),
+    validated in a child; a bad spec's error is the same line."""
+    from pfctl import specstore
+    from pfctl.workflows import load_spec, load_spec_beside_imports
+
+    single = threading.active_count() == 1
+    before = _children_cpu()
+    spec, text = load_spec_beside_imports(circle_config)
+    assert _children_cpu() > before or not single  # validated in a child, reaped
+    ref, ref_text = load_spec(circle_config)
+    assert text == ref_text and spec == ref
+    assert specstore.dumps(spec, text) == specstore.dumps(ref, ref_text)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(circle_config.read_text().replace("radius: 300.0", "radius: -300.0", 1))
+    errors = []
+    for load in (load_spec_beside_imports, load_spec):
+        with pytest.raises(SpecError) as err:
+            load(bad)
+        errors.append((type(err.value), str(err.value)))
+    assert errors[0] == errors[1]
+
+
+def test_concurrent_design_file_is_the_serial_one(tmp_path, circle_config):
+    """``pfctl design`` with ``PFCTL_JOBS=2`` (spec validated in a child, lag certificate
+    in another) writes the design.h5 of ``PFCTL_JOBS=1``: every dataset and attribute
+    but the solve times; and the same error line for a bad spec."""
+    import h5py
+
+    exe = os.path.join(os.path.dirname(sys.executable), "pfctl")
+    files = {}
+    for jobs in ("1", "2"):
+        out = tmp_path / f"j{jobs}"
+        env = {**os.environ, "PFCTL_JOBS": jobs}
+        subprocess.run([exe, "-q", "design", str(circle_config), "--out", str(out)],
+                       check=True, env=env, timeout=300)
+        with h5py.File(out / "design.h5", "r") as f:
+            g = f["design"]
+            files[jobs] = ({k: v for k, v in g.attrs.items() if k not in TIMINGS},
+                           {k: g[k][()] for k in g})
+    (a1, d1), (a2, d2) = files["1"], files["2"]
+    assert list(a1) == list(a2) and list(d1) == list(d2)
+    for k in a1:
+        assert np.array_equal(a1[k], a2[k]), k
+    for k in d1:
+        assert np.array_equal(d1[k], d2[k]), k
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(circle_config.read_text().replace("radius: 300.0", "radius: -300.0", 1))
+    lines = {}
+    for jobs in ("1", "2"):
+        proc = subprocess.run([exe, "design", str(bad), "--out", str(tmp_path / "bad")],
+                              capture_output=True, text=True, timeout=120,
+                              env={**os.environ, "PFCTL_JOBS": jobs})
+        lines[jobs] = (proc.returncode, proc.stdout, proc.stderr)
+    assert lines["1"] == lines["2"] and lines["2"][0] == 2
+    assert lines["2"][2].count("\n") == 1 and not (tmp_path / "bad").exists()
