@@ -232,19 +232,23 @@ def benchmark(n: int = 16, study=None) -> dict:
     return out
 
 
-def _process(cmd, cwd=None, env=None) -> tuple[float, float]:
-    """Median wall and CPU time [s] of a whole process over :data:`REPEAT` runs."""
+def _processes(cmds: dict) -> dict:
+    """Median wall and CPU time [s] (children's CPU included) of whole processes, by name:
+    ``cmds`` maps a name to ``(argv, env or None)``; :data:`REPEAT` rounds, each running
+    every command once in turn, so a change of the machine's load reaches every figure."""
     import resource
 
-    walls, cpus = [], []
+    walls: dict = {k: [] for k in cmds}
+    cpus: dict = {k: [] for k in cmds}
     for _ in range(REPEAT):
-        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, cwd=cwd, stdout=subprocess.DEVNULL, env=env)
-        walls.append(time.perf_counter() - t0)
-        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-        cpus.append(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime)
-    return statistics.median(walls), statistics.median(cpus)
+        for name, (cmd, env) in cmds.items():
+            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=env)
+            walls[name].append(time.perf_counter() - t0)
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpus[name].append(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime)
+    return {k: (statistics.median(walls[k]), statistics.median(cpus[k])) for k in cmds}
 
 
 def _compiled_figures(loop, spec, X0, tf, rate, t_naive, t_naive_k, X, vs):
@@ -407,21 +411,28 @@ def main() -> None:
         run = Path(tmp) / "run"
         exe = [sys.executable, "-m", "pfctl"]
         subprocess.run(exe + ["-q", "design", str(CIRCLE), "--out", str(run)], check=True)
-        floor = _process([sys.executable, "-c", "import numpy, h5py"])
         import os
 
-        floor1 = _process([sys.executable, "-c", "import numpy, h5py"],
-                          env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
-        design_p = _process(exe + ["-q", "design", str(CIRCLE), "--out", str(run)])
-        sim_p = _process(exe + ["-q", "simulate", str(run), "--no-plot"])
-        help_p = _process(exe + ["--help"])
+        floor_cmd = [sys.executable, "-c", "import numpy, h5py"]
+        design_cmd = exe + ["-q", "design", str(CIRCLE), "--out", str(run)]
+        got = _processes({
+            "floor": (floor_cmd, None),
+            "floor1": (floor_cmd, {**os.environ, "OPENBLAS_NUM_THREADS": "1"}),
+            "design": (design_cmd, None),
+            "design1": (design_cmd, {**os.environ, "PFCTL_JOBS": "1"}),
+            "simulate": (exe + ["-q", "simulate", str(run), "--no-plot"], None),
+            "help": (exe + ["--help"], None)})
+    floor, floor1 = got["floor"], got["floor1"]
     print(_bytecode_note())
     print(f"process floor `python -c 'import numpy, h5py'`: {floor[0]:.3f} s wall, "
-          f"{floor[1]:.3f} s CPU (median of {REPEAT}); with OPENBLAS_NUM_THREADS=1 (as pfctl "
-          f"runs numpy): {floor1[0]:.3f} s wall, {floor1[1]:.3f} s CPU (the floor's thread "
-          "pool start is CPU on both cores, so its wall is below its CPU on an idle machine)")
-    for name, (w, c) in (("pfctl design paper_circle", design_p),
-                         ("pfctl simulate --no-plot", sim_p), ("pfctl --help", help_p)):
+          f"{floor[1]:.3f} s CPU (median of {REPEAT}, interleaved with the processes "
+          f"below); with OPENBLAS_NUM_THREADS=1 (as pfctl runs numpy): {floor1[0]:.3f} s "
+          f"wall, {floor1[1]:.3f} s CPU (the floor's thread pool start is CPU on both cores, "
+          "so its wall is below its CPU on an idle machine)")
+    for name, key in (("pfctl design paper_circle", "design"),
+                      ("pfctl design paper_circle, PFCTL_JOBS=1 (one process)", "design1"),
+                      ("pfctl simulate --no-plot", "simulate"), ("pfctl --help", "help")):
+        w, c = got[key]
         print(f"process `{name}`: {w:.3f} s wall = {w / floor[0]:.2f}x floor, {c:.3f} s "
               f"CPU = {c / floor[1]:.2f}x floor")
 
