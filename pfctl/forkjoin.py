@@ -5,11 +5,13 @@ sends back ``pickle.dumps(("ok", value))`` or ``("err", exc)`` over a pipe and a
 with ``os._exit`` (never the parent's atexit handlers, ``finally`` blocks or buffered
 stdio). ``Pending.result()`` returns ``fn``'s value, re-raises its exception, and computes
 ``fn`` in the parent when the child died without a result (killed, crashed, a value or
-exception that does not pickle): nothing is lost but time. Warnings the child emits are
-emitted again in the parent, so the caller's warning filters see them as if ``fn`` had run
-there. Where forking is not possible (another platform, ``fork`` refused) or not safe
-(other threads run) ``fn`` runs in the parent at ``result()``; :func:`deferred` does that
-on purpose.
+exception that does not pickle): nothing is lost but time. The warnings the child emits
+under the parent's filters are emitted again in the parent (``warnings.warn_explicit``
+with their category, text, file and line), so a caller that records every warning, as
+:func:`pfctl.commands.run` does, counts what the serial call gives; a filter on a module
+name or a once-only registry does not see them as from their module. Where forking is
+not possible (another platform, ``fork`` refused) or not safe (other threads run) ``fn``
+runs in the parent at ``result()``; :func:`deferred` does that on purpose.
 
 The child is a copy of the parent's memory: ``fn`` must be a pure function of its
 arguments and of state that exists before the fork (same code, same data: the same
@@ -38,14 +40,46 @@ def can_fork() -> bool:
 
 def spare_cpu(cpus: int) -> bool:
     """Whether one of ``cpus`` CPUs is idle now: fewer runnable tasks than ``cpus`` in
-    ``/proc/loadavg`` (its fourth field, this process included; True where it cannot be
-    read). A child beside a busy machine only time-shares a core with its parent, at the
-    fork's cost (~15 ms CPU on ``pfctl design``)."""
+    ``/proc/loadavg`` (its fourth field, this process included; the least of three
+    reads, one read often catching a passing kernel thread; True where it cannot be read),
+    and no cgroup CPU quota below two CPUs (``/sys/fs/cgroup/cpu.max``). A child beside a
+    busy machine only time-shares a core with its parent, at the fork's cost (~15 ms CPU
+    on ``pfctl design``). ``/proc/loadavg`` counts the whole host: in a container on a
+    busy host this says no."""
+    if cgroup_cpus() < 2:
+        return False
     try:
-        with open("/proc/loadavg", encoding="ascii") as f:
-            return int(f.read().split()[3].split("/")[0]) < cpus
+        runnable = []
+        for _ in range(3):
+            with open("/proc/loadavg", encoding="ascii") as f:
+                runnable.append(int(f.read().split()[3].split("/")[0]))
+        return min(runnable) < cpus
     except (OSError, ValueError, IndexError):
         return True
+
+
+CPU_MAX = "/sys/fs/cgroup/cpu.max"
+"""The cgroup v2 CPU quota of this process's cgroup: ``QUOTA PERIOD`` or ``max PERIOD``."""
+
+
+def cgroup_cpus() -> float:
+    """The CPUs a cgroup v2 quota allows this process (:data:`CPU_MAX`: quota / period),
+    or ``inf`` without a quota or where it cannot be read."""
+    try:
+        with open(CPU_MAX, encoding="ascii") as f:
+            quota, period = f.read().split()[:2]
+        return float("inf") if quota == "max" else int(quota) / int(period)
+    except (OSError, ValueError, ZeroDivisionError):
+        return float("inf")
+
+
+def threads_alive() -> int:
+    """Threads of this process: the operating system's count (``/proc/self/task``, which
+    sees a native library's threads too, e.g. OpenBLAS's pool), else Python's."""
+    try:
+        return len(os.listdir("/proc/self/task"))
+    except OSError:
+        return threading.active_count()
 
 
 class ChildTraceback(Exception):
@@ -80,8 +114,8 @@ class Pending:
         if self.pid is None:
             return fn(*args, **kwargs)
         data = self._read()  # to EOF before waitpid: a large result fills the pipe
-        _, status = os.waitpid(self.pid, 0)
-        self.pid = None
+        pid, self.pid = self.pid, None  # reaped below (an interrupt there: not again)
+        _, status = os.waitpid(pid, 0)
         try:
             if os.waitstatus_to_exitcode(status) != 0:
                 raise EOFError("the child ended without a result")
@@ -102,12 +136,21 @@ class Pending:
             os.close(self._fd)
             self._fd = None
         if self.pid is not None:
+            pid, self.pid = self.pid, None
             try:
-                os.kill(self.pid, signal.SIGKILL)
+                os.kill(pid, signal.SIGKILL)
             except ProcessLookupError:  # already ended (a zombie until reaped)
                 pass
-            os.waitpid(self.pid, 0)
-            self.pid = None
+            try:
+                os.waitpid(pid, 0)
+            except ChildProcessError:  # reaped already
+                pass
+
+    def __del__(self) -> None:  # dropped without result() or cancel(): no fd, no zombie
+        try:
+            self.cancel()
+        except Exception:  # noqa: BLE001 - at interpreter exit, os may be gone
+            pass
 
     def __enter__(self) -> Pending:
         return self
@@ -132,10 +175,12 @@ def deferred(fn, /, *args, **kwargs) -> Pending:
 
 def fork_call(fn, /, *args, **kwargs) -> Pending:
     """Start ``fn(*args, **kwargs)`` in a forked child (see the module docstring); where
-    that is not possible, as :func:`deferred`; also in a process with other threads (the
-    child would have only this one: a lock another thread holds would never be released
-    there; Python 3.12 warns of it)."""
-    if not can_fork() or threading.active_count() > 1:
+    that is not possible, as :func:`deferred`; also in a process with other threads
+    (:func:`threads_alive`: the child would have only this one, and a lock another thread
+    holds would never be released there; Python 3.12 warns of it), and under a profiler
+    or a tracer (the child's work would be missing from its output, e.g. coverage's)."""
+    if (not can_fork() or threads_alive() > 1 or sys.getprofile() is not None
+            or sys.gettrace() is not None):
         return deferred(fn, *args, **kwargs)
     for stream in (sys.stdout, sys.stderr):  # else buffered output is printed twice
         if stream is not None:

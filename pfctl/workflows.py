@@ -115,14 +115,13 @@ def design_concurrently() -> bool:
 
 
 def design_jobs() -> int | None:
-    """:data:`JOBS_ENV` (a positive integer, else InputError); None if unset."""
+    """:data:`JOBS_ENV` (a positive integer in ASCII digits, else InputError); None if
+    unset or empty."""
     value = os.environ.get(JOBS_ENV)
     if value is None or not value.strip():
         return None
-    try:
-        jobs = int(value)
-    except ValueError:
-        jobs = 0
+    text = value.strip()
+    jobs = int(text) if text.isascii() and text.isdigit() and len(text) <= 6 else 0
     if jobs < 1:
         raise InputError(f"environment variable {JOBS_ENV}={value!r}: expected a positive "
                          "integer (1: design in one process)")

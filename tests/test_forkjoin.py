@@ -123,10 +123,12 @@ def test_child_ignores_sigint():
 
 @pytest.mark.parametrize("leave", [RuntimeError, KeyboardInterrupt])
 def test_leaving_without_result_kills_and_reaps_the_child(leave):
+    start = time.monotonic()
     with pytest.raises(leave):
-        with fork_call(time.sleep, 60) as p:
+        with fork_call(time.sleep, 600) as p:
             pid = p.pid
             raise leave("the parent's own part failed")
+    assert time.monotonic() - start < 60  # killed, not waited for (it sleeps 600 s)
     assert p.pid is None and _reaped(pid)
     p.cancel()  # idempotent
 
@@ -143,6 +145,17 @@ def test_deferred_computes_in_the_parent():
     assert p.result() == (PARENT, 4)
 
 
+def _single_threaded(timeout: float = 10.0) -> bool:
+    """Wait until this process has one thread again (a joined thread's OS task may
+    linger a moment in ``/proc/self/task``)."""
+    end = time.monotonic() + timeout
+    while forkjoin.threads_alive() > 1:
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.01)
+    return True
+
+
 def test_not_forked_beside_other_threads():
     """A forked child would have only the calling thread (a lock held by another one never
     released there): with another thread running, computed in the parent."""
@@ -155,7 +168,51 @@ def test_not_forked_beside_other_threads():
     finally:
         release.set()
         other.join()
-    assert fork_call(os.getpid).forked
+    assert _single_threaded()
+    with fork_call(os.getpid) as p:
+        assert p.forked and p.result() != PARENT
+
+
+def test_not_forked_beside_native_threads():
+    """Threads Python does not know of count too (OpenBLAS's pool with
+    ``OPENBLAS_NUM_THREADS=2``: ``/proc/self/task``), and a profiler: computed in the
+    parent."""
+    script = textwrap.dedent("""
+        import cProfile, os
+        import numpy  # OpenBLAS starts its pool here
+        from pfctl.forkjoin import fork_call, threads_alive
+        p = fork_call(os.getpid)
+        print(threads_alive() > 1, p.forked, p.result() == os.getpid())
+    """)
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2"}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         check=True, timeout=60, env=env).stdout.split()
+    assert out == ["True", "False", "True"]
+    prof = textwrap.dedent("""
+        import cProfile, os
+        from pfctl.forkjoin import fork_call
+        cProfile.run("p = fork_call(os.getpid)", os.devnull)
+        print(p.forked, p.result() == os.getpid())
+    """)
+    out = subprocess.run([sys.executable, "-c", prof], capture_output=True, text=True,
+                         check=True, timeout=60).stdout.split()
+    assert out == ["False", "True"]
+
+
+def test_dropped_pending_leaves_no_fd_and_no_child():
+    """A :class:`Pending` dropped without ``result()`` or ``cancel()`` closes its pipe and
+    kills and reaps its child when collected."""
+    import gc
+
+    fds = len(os.listdir("/proc/self/fd"))
+    pids = []
+    for _ in range(5):
+        p = fork_call(time.sleep, 600)
+        pids.append(p.pid)
+        del p
+    gc.collect()
+    assert len(os.listdir("/proc/self/fd")) == fds
+    assert all(_reaped(pid) for pid in pids)
 
 
 def test_bad_pfctl_jobs_is_one_line_exit_2(tmp_path, circle_config):
@@ -248,10 +305,11 @@ def test_concurrent_synthesis_is_the_serial_one(name, config_design):
 
     spec, serial = config_design(name)
     assert any(k.startswith("lag_") for k in serial.attrs)  # the child had work to do
-    single = threading.active_count() == 1  # else synthesize does not fork (test above)
+    if not _single_threaded():
+        pytest.skip("another thread runs in this process: synthesize would not fork")
     before = _children_cpu()
     concurrent = synthesize(spec, concurrent=True)
-    assert _children_cpu() > before or not single  # a child ran, and was reaped
+    assert _children_cpu() > before  # a child ran, and was reaped
     _assert_same_design(serial, concurrent)
 
 
@@ -276,10 +334,44 @@ def test_design_jobs(monkeypatch):
     assert design_jobs() == 1 and not design_concurrently()
     monkeypatch.setenv(JOBS_ENV, "2")
     assert design_jobs() == 2 and design_concurrently()  # asked for: whatever the load
-    for bad in ("0", "two", "-2"):
+    monkeypatch.setenv(JOBS_ENV, " 2 ")
+    assert design_jobs() == 2
+    monkeypatch.setenv(JOBS_ENV, " ")
+    assert design_jobs() is None  # empty: unset
+    for bad in ("0", "two", "-2", "+2", "2.0", "\u0662", "99999999999999999999"):
         monkeypatch.setenv(JOBS_ENV, bad)
-        with pytest.raises(InputError, match=f"PFCTL_JOBS='{bad}': expected a positive"):
+        with pytest.raises(InputError, match="expected a positive integer"):
             design_jobs()
+
+
+def test_fork_refused_in_process_computes_in_the_parent(monkeypatch):
+    """``os.fork`` raising (EAGAIN at the process limit; root is exempt from the limit of
+    the test above): computed in the parent, no fd left open."""
+    import errno
+
+    def refused():
+        raise OSError(errno.EAGAIN, "Resource temporarily unavailable")
+
+    fds = len(os.listdir("/proc/self/fd"))
+    monkeypatch.setattr(os, "fork", refused)
+    p = fork_call(os.getpid)
+    assert not p.forked and p.result() == PARENT
+    assert len(os.listdir("/proc/self/fd")) == fds
+
+
+def test_spare_cpu_reads_the_cgroup_quota(tmp_path, monkeypatch):
+    """``cpu.max``: ``max``, no file or garbage is no quota; a quota below two CPUs means
+    no spare one, whatever ``/proc/loadavg`` says."""
+    cpu_max = tmp_path / "cpu.max"
+    monkeypatch.setattr(forkjoin, "CPU_MAX", str(cpu_max))
+    assert forkjoin.cgroup_cpus() == float("inf")  # no file
+    for text, cpus in (("max 100000\n", float("inf")), ("50000 100000\n", 0.5),
+                       ("250000 100000\n", 2.5), ("x y\n", float("inf")),
+                       ("100000 0\n", float("inf"))):
+        cpu_max.write_text(text)
+        assert forkjoin.cgroup_cpus() == cpus, text
+    cpu_max.write_text("150000 100000\n")
+    assert not forkjoin.spare_cpu(64)  # 1.5 CPUs: no second one to fork onto
 
 
 # --- the spec validated in a child while pfctl design imports its numerics ---------------
@@ -291,10 +383,11 @@ def test_spec_validated_beside_imports_is_the_spec(tmp_path, circle_config):
     from pfctl import specstore
     from pfctl.workflows import load_spec, load_spec_beside_imports
 
-    single = threading.active_count() == 1
+    if not _single_threaded():
+        pytest.skip("another thread runs in this process: the spec would not fork")
     before = _children_cpu()
     spec, text = load_spec_beside_imports(circle_config)
-    assert _children_cpu() > before or not single  # validated in a child, reaped
+    assert _children_cpu() > before  # validated in a child, reaped
     ref, ref_text = load_spec(circle_config)
     assert text == ref_text and spec == ref
     assert specstore.dumps(spec, text) == specstore.dumps(ref, ref_text)

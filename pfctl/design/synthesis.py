@@ -469,7 +469,7 @@ def synthesize(spec: Spec, concurrent: bool = False) -> Design:
     design = Design(M=ves.M, B_u=ves.B_u, B=ves.B, vertices=poly.theta, D=poly.D, A=poly.A,
                     W=chk["W"], K=chk["K"], P=P, Kz=Kz, Kz_law=Kz_law, attrs=attrs,
                     M_vertices=poly.M, B_vertices=poly.B, certificate=certificate)
-    if not concurrent:
+    if not concurrent or ves.thrusters is None:  # no thrusters: no lag certificate to fork
         attrs.update(sampled_attrs(spec, design, ves, law, path))
         attrs.update(lag_attrs(spec, design, ves, law, path))
         return design
