@@ -96,6 +96,7 @@ class Pending:
     def __init__(self, fn, args, kwargs, pid: int | None = None, fd: int | None = None):
         self._call = (fn, args, kwargs)
         self.pid, self._fd = pid, fd
+        self._owner = os.getpid()  # the process whose child this is
         self.forked = pid is not None
         """Whether ``fn`` was started in a child."""
         self.fell_back = False
@@ -131,10 +132,14 @@ class Pending:
         return value
 
     def cancel(self) -> None:
-        """Kill and reap the child if it has not been joined (idempotent)."""
+        """Kill and reap the child if it has not been joined (idempotent). In another
+        process (a copy of this object in a later fork's child) only the copy of the pipe
+        is closed: the child is not that process's to kill."""
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
+        if self.pid is not None and os.getpid() != self._owner:
+            self.pid = None
         if self.pid is not None:
             pid, self.pid = self.pid, None
             try:

@@ -344,6 +344,19 @@ def test_design_jobs(monkeypatch):
             design_jobs()
 
 
+def test_a_copy_of_a_pending_in_another_child_leaves_it_alone():
+    """A later fork's child holds a copy of an unjoined :class:`Pending`: cancelling or
+    collecting that copy there (``__del__``) must not kill its sibling."""
+    with fork_call(lambda: (time.sleep(0.5), os.getpid())[1]) as first:
+        def drop_the_copy():
+            first.__del__()  # what the collector does to a dropped copy
+            first.cancel()
+            return "dropped"
+
+        assert fork_call(drop_the_copy).result() == "dropped"
+        assert first.result() not in (None, PARENT) and not first.fell_back
+
+
 def test_fork_refused_in_process_computes_in_the_parent(monkeypatch):
     """``os.fork`` raising (EAGAIN at the process limit; root is exempt from the limit of
     the test above): computed in the parent, no fd left open."""
