@@ -235,13 +235,16 @@ def benchmark(n: int = 16, study=None) -> dict:
 def _processes(cmds: dict) -> dict:
     """Median wall and CPU time [s] (children's CPU included) of whole processes, by name:
     ``cmds`` maps a name to ``(argv, env or None)``; :data:`REPEAT` rounds, each running
-    every command once in turn, so a change of the machine's load reaches every figure."""
+    every command once in turn (the order rotated each round), so a change of the
+    machine's load reaches every figure."""
     import resource
 
     walls: dict = {k: [] for k in cmds}
     cpus: dict = {k: [] for k in cmds}
-    for _ in range(REPEAT):
-        for name, (cmd, env) in cmds.items():
+    names = list(cmds)
+    for i in range(REPEAT):
+        for name in names[i % len(names):] + names[:i % len(names)]:  # rotated order
+            cmd, env = cmds[name]
             r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             t0 = time.perf_counter()
             subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=env)
@@ -413,15 +416,16 @@ def main() -> None:
         subprocess.run(exe + ["-q", "design", str(CIRCLE), "--out", str(run)], check=True)
         import os
 
+        env = {k: v for k, v in os.environ.items() if k != "PFCTL_JOBS"}  # the default
         floor_cmd = [sys.executable, "-c", "import numpy, h5py"]
         design_cmd = exe + ["-q", "design", str(CIRCLE), "--out", str(run)]
         got = _processes({
-            "floor": (floor_cmd, None),
-            "floor1": (floor_cmd, {**os.environ, "OPENBLAS_NUM_THREADS": "1"}),
-            "design": (design_cmd, None),
-            "design1": (design_cmd, {**os.environ, "PFCTL_JOBS": "1"}),
-            "simulate": (exe + ["-q", "simulate", str(run), "--no-plot"], None),
-            "help": (exe + ["--help"], None)})
+            "floor": (floor_cmd, env),
+            "floor1": (floor_cmd, {**env, "OPENBLAS_NUM_THREADS": "1"}),
+            "design": (design_cmd, env),
+            "design1": (design_cmd, {**env, "PFCTL_JOBS": "1"}),
+            "simulate": (exe + ["-q", "simulate", str(run), "--no-plot"], env),
+            "help": (exe + ["--help"], env)})
     floor, floor1 = got["floor"], got["floor1"]
     print(_bytecode_note())
     print(f"process floor `python -c 'import numpy, h5py'`: {floor[0]:.3f} s wall, "

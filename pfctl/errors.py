@@ -40,6 +40,9 @@ class SpecError(InputError):
         key = f"{path}: " if path else ""
         super().__init__(f"{where}{key}{message}")
 
+    def __reduce__(self):  # pickled by its own arguments (a forked validation sends it)
+        return type(self), (self.path, self.message, self.source), self.__dict__
+
 
 class InfeasibleError(PfctlError):
     """The LMIs have no solution, or the solver's certificate does not recheck."""

@@ -58,19 +58,33 @@ def spare_cpu(cpus: int) -> bool:
         return True
 
 
-CPU_MAX = "/sys/fs/cgroup/cpu.max"
-"""The cgroup v2 CPU quota of this process's cgroup: ``QUOTA PERIOD`` or ``max PERIOD``."""
+CGROUP_ROOT = "/sys/fs/cgroup"
+"""Where the cgroup v2 hierarchy is mounted."""
 
 
 def cgroup_cpus() -> float:
-    """The CPUs a cgroup v2 quota allows this process (:data:`CPU_MAX`: quota / period),
-    or ``inf`` without a quota or where it cannot be read."""
+    """The CPUs the cgroup v2 quotas allow this process: the least ``quota / period`` of
+    ``cpu.max`` in its cgroup (``/proc/self/cgroup``) and every parent up to
+    :data:`CGROUP_ROOT`; ``inf`` without a quota or where none can be read (cgroup v1's
+    ``cpu.cfs_quota_us`` is not read)."""
     try:
-        with open(CPU_MAX, encoding="ascii") as f:
-            quota, period = f.read().split()[:2]
-        return float("inf") if quota == "max" else int(quota) / int(period)
-    except (OSError, ValueError, ZeroDivisionError):
-        return float("inf")
+        with open("/proc/self/cgroup", encoding="ascii") as f:
+            rel = next((line.split(":", 2)[2].strip() for line in f
+                        if line.startswith("0::")), "/")
+    except (OSError, IndexError):
+        rel = "/"
+    parts = [p for p in rel.split("/") if p and p != ".."]
+    best = float("inf")
+    for depth in range(len(parts), -1, -1):
+        try:
+            with open(os.path.join(CGROUP_ROOT, *parts[:depth], "cpu.max"),
+                      encoding="ascii") as f:
+                quota, period = f.read().split()[:2]
+            if quota != "max":
+                best = min(best, int(quota) / int(period))
+        except (OSError, ValueError, ZeroDivisionError):
+            continue
+    return best
 
 
 def threads_alive() -> int:
@@ -115,8 +129,12 @@ class Pending:
         if self.pid is None:
             return fn(*args, **kwargs)
         data = self._read()  # to EOF before waitpid: a large result fills the pipe
-        pid, self.pid = self.pid, None  # reaped below (an interrupt there: not again)
-        _, status = os.waitpid(pid, 0)
+        pid, self.pid = self.pid, None  # reaped below, with Ctrl-C held (the pipe's EOF
+        held = _hold_sigint()  # came at the child's exit: the wait is short)
+        try:
+            _, status = os.waitpid(pid, 0)
+        finally:
+            _release(held)
         try:
             if os.waitstatus_to_exitcode(status) != 0:
                 raise EOFError("the child ended without a result")
@@ -194,21 +212,44 @@ def fork_call(fn, /, *args, **kwargs) -> Pending:
         r, w = os.pipe()
     except OSError:
         return deferred(fn, *args, **kwargs)
+    # Ctrl-C is held from before the fork until the child ignores it and the parent holds
+    # its Pending (an interrupt in between would leave the child unowned)
+    held = _hold_sigint()
     try:
         pid = os.fork()
     except OSError:  # e.g. EAGAIN at the process limit
+        _release(held)
         os.close(r)
         os.close(w)
         return deferred(fn, *args, **kwargs)
     if pid == 0:  # the child: never returns
         try:
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's
+            _release(held)
             os.close(r)
             _child(w, fn, args, kwargs)
         finally:
             os._exit(0)
-    os.close(w)
-    return Pending(fn, args, kwargs, pid, r)
+    try:
+        os.close(w)
+        return Pending(fn, args, kwargs, pid, r)
+    finally:
+        _release(held)
+
+
+def _hold_sigint() -> bool:
+    """Block SIGINT in this thread (delivered at :func:`_release`); False where it cannot
+    be blocked (then nothing is held)."""
+    try:
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        return True
+    except (AttributeError, OSError, ValueError):
+        return False
+
+
+def _release(held: bool) -> None:
+    if held:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def _child(w: int, fn, args, kwargs) -> None:

@@ -88,7 +88,10 @@ def load_spec_beside_imports(config):
 
     with fork_call(load_spec, config) as pending:
         for name in DESIGN_IMPORTS:
-            importlib.import_module(name)
+            try:
+                importlib.import_module(name)
+            except ImportError:  # a hint only: the design meets it where it needs it
+                pass
         from . import specstore
 
         specstore.fingerprint()
@@ -124,7 +127,7 @@ def design_jobs() -> int | None:
     jobs = int(text) if text.isascii() and text.isdigit() and len(text) <= 6 else 0
     if jobs < 1:
         raise InputError(f"environment variable {JOBS_ENV}={value!r}: expected a positive "
-                         "integer (1: design in one process)")
+                         "integer below 1000000 (1: design in one process)")
     return jobs
 
 

@@ -68,10 +68,10 @@ import yaml
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 # BLAS single-threaded, as pfctl runs it (pfctl.entry.main; and pfctl.forkjoin forks
-# only a process without other threads, OpenBLAS's pool included): before numpy loads
+# only a process without other threads, OpenBLAS's pool included), if numpy is not loaded
+# yet (by a plugin: then the fork tests of test_forkjoin.py skip, naming the threads)
 from pfctl.commands import BLAS_THREAD_VARIABLES  # noqa: E402 - imports no numpy
 
-assert "numpy" not in sys.modules, "conftest must set the BLAS threads before numpy loads"
 for _var in BLAS_THREAD_VARIABLES:
     os.environ.setdefault(_var, "1")
 

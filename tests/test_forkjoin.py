@@ -25,6 +25,16 @@ pytestmark = pytest.mark.skipif(not forkjoin.can_fork(), reason="fork_call forks
 PARENT = os.getpid()
 
 
+@pytest.fixture(autouse=True)
+def _no_other_thread():
+    """fork_call forks only a process without other threads: under a thread of pytest's
+    (``faulthandler_timeout``'s watchdog, a timeout plugin's) or numpy's BLAS pool
+    (numpy loaded before conftest set it to one thread) these tests cannot fork."""
+    if not _single_threaded(2.0):
+        pytest.skip(f"{forkjoin.threads_alive()} threads in this process: fork_call does "
+                    "not fork here")
+
+
 def _reaped(pid: int) -> bool:
     """No child ``pid`` left, not even a zombie."""
     try:
@@ -78,17 +88,38 @@ def test_unpicklable_value_falls_back_to_the_parent():
     assert p.result() == "parent" and p.fell_back
 
 
+class _Unpicklable(Exception):
+    """An exception whose ``__init__`` does not take its args back (unpickling fails)."""
+
+    def __init__(self, a, b):
+        super().__init__(f"{a} {b}")
+
+
 def test_exception_that_does_not_unpickle_is_raised_by_the_parent():
-    """SpecError's __init__ does not take its args back: the parent computes, and raises
-    the same error itself."""
+    """The parent computes, and raises the same error itself."""
 
     def fn():
-        raise SpecError("design.mu", f"refused in child={_in_child()}")
+        raise _Unpicklable("refused in child", _in_child())
 
     p = fork_call(fn)
-    with pytest.raises(SpecError, match="refused in child=False"):
+    with pytest.raises(_Unpicklable, match="refused in child False"):
         p.result()
     assert p.fell_back
+
+
+def test_spec_error_comes_back_from_the_child():
+    """SpecError pickles by its own arguments: a bad spec's error is the child's, with its
+    key path, message and source (no second validation in the parent)."""
+
+    def fn():
+        raise SpecError("design.mu", f"refused in child={_in_child()}", "c.yaml")
+
+    with fork_call(fn) as p:
+        with pytest.raises(SpecError) as err:
+            p.result()
+    assert not p.fell_back and str(err.value) == "c.yaml: design.mu: refused in child=True"
+    assert (err.value.path, err.value.message, err.value.source) == (
+        "design.mu", "refused in child=True", "c.yaml")
 
 
 def test_result_larger_than_the_pipe_buffer():
@@ -223,8 +254,8 @@ def test_bad_pfctl_jobs_is_one_line_exit_2(tmp_path, circle_config):
                           text=True, env=env, timeout=120)
     assert proc.returncode == 2 and not out.exists()
     assert proc.stderr.splitlines() == ["pfctl: error: environment variable PFCTL_JOBS='two': "
-                                        "expected a positive integer (1: design in one "
-                                        "process)"]
+                                        "expected a positive integer below 1000000 (1: "
+                                        "design in one process)"]
 
 
 def test_child_never_runs_the_parents_exit_paths(tmp_path):
@@ -373,10 +404,14 @@ def test_fork_refused_in_process_computes_in_the_parent(monkeypatch):
 
 
 def test_spare_cpu_reads_the_cgroup_quota(tmp_path, monkeypatch):
-    """``cpu.max``: ``max``, no file or garbage is no quota; a quota below two CPUs means
-    no spare one, whatever ``/proc/loadavg`` says."""
-    cpu_max = tmp_path / "cpu.max"
-    monkeypatch.setattr(forkjoin, "CPU_MAX", str(cpu_max))
+    """``cpu.max`` of this process's cgroup or a parent: ``max``, no file or garbage is no
+    quota; a quota below two CPUs means no spare one, whatever ``/proc/loadavg`` says."""
+    with open("/proc/self/cgroup", encoding="ascii") as f:
+        rel = next((ln.split(":", 2)[2].strip() for ln in f if ln.startswith("0::")), "/")
+    own = tmp_path.joinpath(*[p for p in rel.split("/") if p])
+    own.mkdir(parents=True, exist_ok=True)
+    monkeypatch.setattr(forkjoin, "CGROUP_ROOT", str(tmp_path))
+    cpu_max = own / "cpu.max"
     assert forkjoin.cgroup_cpus() == float("inf")  # no file
     for text, cpus in (("max 100000\n", float("inf")), ("50000 100000\n", 0.5),
                        ("250000 100000\n", 2.5), ("x y\n", float("inf")),
@@ -385,6 +420,10 @@ def test_spare_cpu_reads_the_cgroup_quota(tmp_path, monkeypatch):
         assert forkjoin.cgroup_cpus() == cpus, text
     cpu_max.write_text("150000 100000\n")
     assert not forkjoin.spare_cpu(64)  # 1.5 CPUs: no second one to fork onto
+    if own != tmp_path:  # a parent's quota binds too
+        cpu_max.write_text("max 100000\n")
+        (tmp_path / "cpu.max").write_text("100000 100000\n")
+        assert forkjoin.cgroup_cpus() == 1.0
 
 
 # --- the spec validated in a child while pfctl design imports its numerics ---------------
