@@ -42,7 +42,7 @@ def spare_cpu(cpus: int) -> bool:
     """Whether one of ``cpus`` CPUs is idle now: fewer runnable tasks than ``cpus`` in
     ``/proc/loadavg`` (its fourth field, this process included; the least of three
     reads, one read often catching a passing kernel thread; True where it cannot be read),
-    and no cgroup CPU quota below two CPUs (``/sys/fs/cgroup/cpu.max``). A child beside a
+    and no cgroup CPU quota below two CPUs (:func:`cgroup_cpus`). A child beside a
     busy machine only time-shares a core with its parent, at the fork's cost (~15 ms CPU
     on ``pfctl design``). ``/proc/loadavg`` counts the whole host: in a container on a
     busy host this says no."""
@@ -237,19 +237,18 @@ def fork_call(fn, /, *args, **kwargs) -> Pending:
         _release(held)
 
 
-def _hold_sigint() -> bool:
-    """Block SIGINT in this thread (delivered at :func:`_release`); False where it cannot
-    be blocked (then nothing is held)."""
+def _hold_sigint():
+    """Block SIGINT in this thread (delivered at :func:`_release`, which restores the mask
+    this returns); None where it cannot be blocked (then nothing is held)."""
     try:
-        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        return True
+        return signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     except (AttributeError, OSError, ValueError):
-        return False
+        return None
 
 
-def _release(held: bool) -> None:
-    if held:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+def _release(held) -> None:
+    if held is not None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
 
 def _child(w: int, fn, args, kwargs) -> None:

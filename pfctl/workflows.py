@@ -99,13 +99,14 @@ def load_spec_beside_imports(config):
 
 
 JOBS_ENV = "PFCTL_JOBS"
-"""The most processes ``pfctl design`` computes in (1: one). With two or more, the
-sampled-data and thruster-lag certificates run side by side
+"""The most processes ``pfctl design`` computes in (1: one). With two or more, the spec
+is validated beside the imports (:func:`load_spec_beside_imports`) and the sampled-data
+and thruster-lag certificates run side by side
 (:func:`pfctl.design.synthesis.synthesize`, ``concurrent``)."""
 
 
 def design_concurrently() -> bool:
-    """Whether ``pfctl design`` computes its two certificates side by side: where
+    """Whether ``pfctl design`` works in two processes (:data:`JOBS_ENV`): where
     :data:`JOBS_ENV` says 2 or more, or, unset, where this process may run on two or more
     cores and one of them is idle now (:func:`pfctl.forkjoin.spare_cpu`)."""
     from .forkjoin import spare_cpu
