@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import re
 import sys
-import traceback
 
 from .errors import EXIT_NUMERICAL, EXIT_VERIFY_FAILED, PfctlError
 
@@ -95,9 +94,15 @@ def run(fn):
     return out
 
 
+def _print_traceback() -> None:
+    import traceback  # only for --debug (its import is ~2 ms of every command's start)
+
+    traceback.print_exc()
+
+
 def _fail(exc, code: int, text: str, caught):
     if STATE["debug"]:
-        traceback.print_exc()
+        _print_traceback()
     if caught.counts:
         text += f" (numerical warnings: {caught.summary()})"
     echo(f"pfctl: error: {text}", err=True)
@@ -135,7 +140,7 @@ def _run_inner(fn, caught):
         if typer is not None and isinstance(exc, typer.Exit):
             raise  # typer's own exit, raised inside a workflow run by the typer CLI
         if STATE["debug"]:
-            traceback.print_exc()
+            _print_traceback()
         msg = str(exc).splitlines()[0] if str(exc) else ""
         echo(f"pfctl: internal error: {type(exc).__name__}: {msg} "
              "(rerun with --debug for the traceback)", err=True)

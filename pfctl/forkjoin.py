@@ -27,7 +27,6 @@ import pickle
 import signal
 import sys
 import threading
-import traceback
 import warnings
 
 _UNSET = object()
@@ -256,6 +255,8 @@ def _child(w: int, fn, args, kwargs) -> None:
         try:
             out: tuple = ("ok", fn(*args, **kwargs))
         except BaseException as exc:  # noqa: BLE001 - delivered to the parent
+            import traceback
+
             out = ("err", (exc, traceback.format_exc()))
     caught = [(m.message, m.category, m.filename, m.lineno) for m in log]
     try:

@@ -43,10 +43,9 @@ def run_design(config, out=None) -> dict:
     closed loop, is ``pfctl verify``'s: it searches and proves the level itself (docs/
     theory.md sec. 6.10.10), unless ``design.envelope`` asks design to pick the guidance
     for it."""
-    from .design.synthesis import synthesize
-
     concurrent = design_concurrently()
     spec, text = load_spec_beside_imports(config) if concurrent else load_spec(config)
+    from .design.synthesis import synthesize  # after the fork: beside the validation
     out_dir = Path(out) if out else default_run_dir(config)
     _check_writable(out_dir)
     d = synthesize(spec, concurrent=concurrent)
@@ -66,12 +65,14 @@ def run_design(config, out=None) -> dict:
     return out
 
 
-DESIGN_IMPORTS = ("cvxopt.solvers", "cvxopt.misc", "cvxopt.cholmod", "h5py",
-                  "pfctl.design.lag", "pfctl.design.sampled", "pfctl.spec", "pfctl.specstore")
-"""What ``pfctl design`` imports after the spec is validated (the solver, with what its
-first solve imports, the certificates' modules, the HDF5 writer) and what unpickles the
-validated spec: imported by :func:`load_spec_beside_imports` while the spec is
-validated. A speed hint only: a module left out is imported when first used."""
+DESIGN_IMPORTS = ("pfctl.design.synthesis", "cvxopt.solvers", "cvxopt.misc",
+                  "cvxopt.cholmod", "h5py", "pfctl.design.lag", "pfctl.design.sampled",
+                  "pfctl.spec", "pfctl.specstore", "hashlib")
+"""What ``pfctl design`` imports after the spec is validated (the synthesis, the solver
+with what its first solve imports, the certificates' modules, the HDF5 writer and its
+hashes) and what unpickles the validated spec: imported by :func:`load_spec_beside_imports`
+while the spec is validated. A speed hint only: a module left out is imported when first
+used."""
 
 
 def load_spec_beside_imports(config):

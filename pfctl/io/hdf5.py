@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import errno
 import glob
-import hashlib
 import json
 import os
 import time
@@ -60,10 +59,14 @@ def sim_datasets() -> tuple[str, ...]:
 
 
 def sha256_text(text: str) -> str:
+    import hashlib  # here: OpenSSL's load is ~3 ms of every command's start
+
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def sha256_file(path: str | Path) -> str:
+    import hashlib
+
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
@@ -278,6 +281,8 @@ _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
 def _digest_after_userblock(fh) -> str:
+    import hashlib
+
     h = hashlib.sha256()
     fh.seek(USERBLOCK)
     for chunk in iter(lambda: fh.read(1 << 20), b""):
